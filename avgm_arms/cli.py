@@ -1,0 +1,59 @@
+"""Command line: ``avgm-arms rollout|train|eval ...``.
+
+argparse (standard library) parses; every subcommand is a function ``(args) -> int``. Expected
+user errors (:class:`ConfigError`, bad actions, missing files) print one line and exit with status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from avgm_arms.config import ConfigError
+
+
+def cmd_rollout(args: argparse.Namespace) -> int:
+    from avgm_arms.rollout import POLICIES, run_episodes
+
+    if args.policy not in POLICIES:
+        raise ConfigError(f"--policy: unknown policy '{args.policy}'; valid: {', '.join(POLICIES)}")
+    from avgm_arms.config import parse_overrides
+    from avgm_arms.envs import make_env
+
+    overrides = parse_overrides(args.overrides).get("env", {})
+    env = make_env(args.config, **overrides)
+    for ep in run_episodes(env, args.policy, args.episodes, seed=args.seed):
+        print(json.dumps(ep), flush=True)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="avgm-arms", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("rollout", help="run episodes with a scripted or random policy")
+    p.add_argument("config", help="YAML config (its env section is used) or a task name")
+    p.add_argument("overrides", nargs="*", help="env.<field>=value overrides")
+    p.add_argument("--policy", default="scripted", help="scripted | random")
+    p.add_argument("--episodes", type=int, default=3)
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(func=cmd_rollout)
+
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except (ConfigError, ValueError, FileNotFoundError) as exc:
+        print(f"avgm-arms {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"avgm-arms {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,137 @@
+"""What every avgm-arms task shares: the env-facts record and the PettingZoo surface.
+
+A task subclasses :class:`TeamEnv` and implements ``_reset(rng)`` and ``_step(actions)``; this
+class validates actions, fills the PettingZoo dicts and checks that nothing non-finite escapes.
+
+``infos[agent]`` contract (every task):
+    visible   bool (N,)      which other agents this agent observes now (itself False)
+    relative  float32 (N, D) the other agents' positions relative to this agent
+    energy    float >= 0     this agent's energy / penalty cost this step
+    success   bool           the team achieved the cooperative goal this step
+    lone_lift bool           this agent took the cooperative action and cooperation failed
+    (lift tasks) payload_lift float  metres (or cargo count) lifted
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import gymnasium
+import numpy as np
+from pettingzoo import ParallelEnv
+
+
+@dataclass(frozen=True)
+class EnvInfo:
+    """Static facts a learner needs; never written back into the config."""
+
+    n_agents: int
+    n_actions: int
+    obs_dim: int
+    state_dim: int
+    rel_dim: int  # D of infos["relative"]
+    episode_limit: int  # macro-steps before truncation
+    action_names: tuple[str, ...]
+    coop_action: int  # index of the cooperative action (lone use of it is penalised)
+
+
+class PhysicsError(RuntimeError):
+    """The simulation became unstable (NaN or MuJoCo instability warning)."""
+
+
+class TeamEnv(ParallelEnv):
+    """PettingZoo surface shared by the tasks. Subclasses set ``self.info`` and spaces."""
+
+    metadata = {"render_modes": [], "is_parallelizable": True}
+    info: EnvInfo
+
+    def _init_spaces(self, info: EnvInfo, obs_low: float = -np.inf, obs_high: float = np.inf):
+        self.info = info
+        self.possible_agents = [self.agent_name(i) for i in range(info.n_agents)]
+        self.agents = []
+        self.action_names = info.action_names
+        self._obs_space = gymnasium.spaces.Box(obs_low, obs_high, (info.obs_dim,), np.float32)
+        self._act_space = gymnasium.spaces.Discrete(info.n_actions)
+        self.state_space = gymnasium.spaces.Box(-np.inf, np.inf, (info.state_dim,), np.float32)
+
+    def agent_name(self, i: int) -> str:
+        return f"agent_{i}"
+
+    def observation_space(self, agent):
+        return self._obs_space
+
+    def action_space(self, agent):
+        return self._act_space
+
+    # -- PettingZoo API -------------------------------------------------------------------------
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        if seed is None and not hasattr(self, "_rng"):
+            seed = getattr(self.cfg, "seed", None)
+        if seed is not None or not hasattr(self, "_rng"):
+            self._rng = np.random.default_rng(seed)
+        self.agents = list(self.possible_agents)
+        obs, infos = self._reset(self._rng)
+        return self._dicts(obs), self._per_agent(infos)
+
+    def step(self, actions: dict):
+        if not self.agents:
+            raise RuntimeError("step() called on a finished episode; call reset() first")
+        act = self.action_array(actions)
+        obs, rewards, terminated, truncated, infos = self._step(act)
+        if not np.all(np.isfinite(obs)):
+            raise PhysicsError("non-finite observation; the simulation is unstable")
+        names = self.agents
+        out = (
+            self._dicts(obs),
+            {a: float(rewards[i]) for i, a in enumerate(names)},
+            {a: bool(terminated) for a in names},
+            {a: bool(truncated) for a in names},
+            self._per_agent(infos),
+        )
+        if terminated or truncated:
+            self.agents = []
+        return out
+
+    def action_array(self, actions: dict) -> np.ndarray:
+        """Actions dict -> int array (N,); a missing agent or an out-of-range action is a ValueError."""
+        n = self.info.n_actions
+        out = np.empty(len(self.possible_agents), dtype=np.int64)
+        for i, agent in enumerate(self.possible_agents):
+            if agent not in actions:
+                raise ValueError(f"missing action for agent '{agent}'; expected an int in [0, {n - 1}]")
+            a = actions[agent]
+            if isinstance(a, np.ndarray) and a.shape == ():
+                a = a.item()
+            if isinstance(a, (bool, np.bool_)) or not isinstance(a, (int, np.integer)) or not 0 <= a < n:
+                names = ", ".join(f"{k}={v}" for k, v in enumerate(self.action_names))
+                raise ValueError(
+                    f"invalid action {a!r} for agent '{agent}'; valid range [0, {n - 1}] ({names})"
+                )
+            out[i] = a
+        extra = set(actions) - set(self.possible_agents)
+        if extra:
+            raise ValueError(f"actions for unknown agents {sorted(extra)}; agents are {self.possible_agents}")
+        return out
+
+    def _dicts(self, obs: np.ndarray) -> dict:
+        return {a: obs[i].astype(np.float32, copy=True) for i, a in enumerate(self.possible_agents)}
+
+    def _per_agent(self, infos: dict) -> dict:
+        """Split arrays with a leading agent axis into per-agent entries; Python scalars are shared."""
+        n = len(self.possible_agents)
+        out = {}
+        for i, agent in enumerate(self.possible_agents):
+            out[agent] = {
+                k: (v[i].copy() if isinstance(v, np.ndarray) and v.shape[:1] == (n,) else v)
+                for k, v in infos.items()
+            }
+        return out
+
+    # -- to implement -----------------------------------------------------------------------------
+    def _reset(self, rng: np.random.Generator) -> tuple[np.ndarray, dict]:
+        """Return observations (N, obs_dim) and infos (arrays with a leading N axis)."""
+        raise NotImplementedError
+
+    def _step(self, actions: np.ndarray):
+        """Return obs (N, obs_dim), rewards (N,), terminated, truncated, infos."""
+        raise NotImplementedError
