@@ -11,6 +11,7 @@ import json
 import sys
 
 from avgm_arms.config import ConfigError
+from avgm_arms.envs.base import PhysicsError
 
 
 def cmd_rollout(args: argparse.Namespace) -> int:
@@ -50,6 +51,9 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, ValueError, FileNotFoundError) as exc:
         print(f"avgm-arms {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except PhysicsError as exc:
+        print(f"avgm-arms {args.command}: simulation failed: {exc}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print(f"avgm-arms {args.command}: interrupted", file=sys.stderr)
         return 130

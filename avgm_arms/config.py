@@ -36,8 +36,10 @@ def validate(model_cls: type[M], data: dict[str, Any], prefix: str = "") -> M:
     except pydantic.ValidationError as exc:
         err = exc.errors()[0]
         loc = ".".join(str(p) for p in err["loc"])
-        field = f"{prefix}{loc}" if loc else prefix.rstrip(".") or "config"
-        raise ConfigError(f"{field}: {err['msg']} (got {err.get('input')!r})") from None
+        msg = err["msg"].removeprefix("Value error, ")
+        if not loc:  # a check across fields: its message names the fields
+            raise ConfigError(f"{prefix.rstrip('.') or 'config'}: {msg}") from None
+        raise ConfigError(f"{prefix}{loc}: {msg} (got {err.get('input')!r})") from None
 
 
 def _check_keys(model_cls: type[pydantic.BaseModel], data: dict[str, Any], prefix: str) -> None:
