@@ -29,6 +29,21 @@ def cmd_rollout(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_train(args: argparse.Namespace) -> int:
+    from avgm_arms.train import train
+
+    summary = train(args.config, args.overrides, out=args.out, resume=args.resume)
+    print(json.dumps(summary), flush=True)
+    return 0
+
+
+def cmd_eval(args: argparse.Namespace) -> int:
+    from avgm_arms.train import evaluate_dir
+
+    print(json.dumps(evaluate_dir(args.run_dir, args.episodes)), flush=True)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="avgm-arms", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -40,6 +55,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=int, default=3)
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=cmd_rollout)
+
+    p = sub.add_parser("train", help="train a learner from a run config; prints summary.json")
+    p.add_argument("config", nargs="?", help="run config YAML (optional with --resume)")
+    p.add_argument("overrides", nargs="*", help="key=value overrides: algo=qmix seed=1 env.n_arms=3 ...")
+    p.add_argument("--out", help="run directory (default runs/<task>__<algo>__<seed>__<time>)")
+    p.add_argument("--resume", metavar="DIR", help="continue the run in DIR from its last checkpoint")
+    p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser("eval", help="greedy evaluation of a run's checkpoint, printed as JSON")
+    p.add_argument("run_dir", help="a run directory written by train")
+    p.add_argument("--episodes", type=int, default=None, help="default: the run's eval_episodes")
+    p.set_defaults(func=cmd_eval)
 
     return parser
 

@@ -1,0 +1,106 @@
+"""A non-monotonic team matrix game, generalised to N agents: fast checks of credit assignment.
+
+Action 0 is "cooperate" (the lift); actions 1.. are lazy. One play pays the team
+``R`` if every agent cooperates, ``-P`` if some but not all do, and ``0`` if nobody does: the paper's
+appendix table (Table 4) for two agents. Every agent receives the team reward. ``episode_limit`` > 1
+repeats the game; the observation is ``[1, t / episode_limit]``, the state the same.
+
+By the paper's Eq. (5), individual utilities ``Q_i(tau_i, a_i)`` cannot represent the optimum when
+``R / P < (2 p_l - 1) / (1 - p_l)``, where ``p_l`` is the probability that the other agents do not all
+cooperate. Under uniform exploration with ``n_actions = 3`` and two agents ``p_l = 2/3``, so any
+``P > R`` defeats monotonic factorisation.
+
+Same ``infos`` contract as every task: every agent sees every other (``visible``), ``relative`` is zero,
+``energy`` splits the penalty among the lone cooperators, ``success`` is the all-cooperate joint
+action, ``lone_lift`` marks agents that cooperated when the joint action was not all-cooperate.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+from pydantic import Field
+
+from avgm_arms.config import StrictModel
+from avgm_arms.envs.base import EnvInfo, TeamEnv
+
+COOPERATE = 0
+REL_DIM = 2
+
+
+class Config(StrictModel):
+    """The matrix game's parameters."""
+
+    task: Literal["matrix"] = "matrix"
+    n_agents: int = Field(2, ge=2, description="number of players")
+    n_actions: int = Field(3, ge=2, description="action 0 cooperates, the others are lazy")
+    reward: float = Field(1.0, gt=0, description="R: team payoff when every agent cooperates")
+    penalty: float = Field(2.0, ge=0, description="P: team cost when some but not all cooperate")
+    episode_limit: int = Field(1, ge=1, description="plays per episode")
+    seed: int | None = Field(None, description="seed of the env's generator (the game is deterministic)")
+
+
+class Env(TeamEnv):
+    """PettingZoo ParallelEnv of the matrix game; agents ``agent_0 .. agent_{N-1}``."""
+
+    def __init__(self, cfg: Config):
+        self.cfg = cfg
+        n = cfg.n_agents
+        names = ("cooperate",) + tuple(f"lazy_{k}" for k in range(1, cfg.n_actions))
+        self._init_spaces(
+            EnvInfo(
+                n_agents=n,
+                n_actions=cfg.n_actions,
+                obs_dim=2,
+                state_dim=2,
+                rel_dim=REL_DIM,
+                episode_limit=cfg.episode_limit,
+                action_names=names,
+                coop_action=COOPERATE,
+            )
+        )
+        self._visible = ~np.eye(n, dtype=bool)
+        self._t = 0
+
+    def payoff(self, actions: np.ndarray) -> float:
+        """Team reward of one joint action (N,)."""
+        coop = actions == COOPERATE
+        if coop.all():
+            return self.cfg.reward
+        if coop.any():
+            return -self.cfg.penalty
+        return 0.0
+
+    def _obs(self) -> np.ndarray:
+        row = np.array([1.0, self._t / self.cfg.episode_limit], dtype=np.float32)
+        return np.tile(row, (self.cfg.n_agents, 1))
+
+    def state(self) -> np.ndarray:
+        return np.array([1.0, self._t / self.cfg.episode_limit], dtype=np.float32)
+
+    def _infos(self, actions: np.ndarray | None) -> dict:
+        n = self.cfg.n_agents
+        coop = np.zeros(n, bool) if actions is None else actions == COOPERATE
+        success = bool(coop.all())
+        lone = coop & (not success)
+        energy = np.where(lone, self.cfg.penalty / max(int(lone.sum()), 1), 0.0)
+        return {
+            "visible": self._visible.copy(),
+            "relative": np.zeros((n, n, REL_DIM), dtype=np.float32),
+            "energy": energy.astype(np.float64),
+            "success": success,
+            "lone_lift": lone,
+        }
+
+    def _reset(self, rng: np.random.Generator):
+        self._t = 0
+        return self._obs(), self._infos(None)
+
+    def _step(self, actions: np.ndarray):
+        r = self.payoff(actions)
+        self._t += 1
+        infos = self._infos(actions)
+        terminated = self._t >= self.cfg.episode_limit
+        rewards = np.full(self.cfg.n_agents, r, dtype=np.float32)
+        return self._obs(), rewards, terminated, False, infos

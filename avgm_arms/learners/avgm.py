@@ -1,0 +1,192 @@
+"""AVGM: adaptive value decomposition with greedy marginal contribution (the paper's Method section).
+
+Networks (parameters shared across agents):
+  critic   one body with two heads: Q_coll(tau_i, z, a) for every category z at once (Z x A values,
+           so the z* search is one batched evaluation) and Q_alone(tau_i, a)
+  mixer    QMIX mixer over Q_c (Eq. 7: Q_coll at the encoder's z_i when M_i > 0, else Q_alone)
+  policy   Q_p(tau_i, a), the only network used to act (decentralised execution)
+  encoder  attention over the neighbours' (relative features, actions) -> z_i (straight-through
+           one-hot), trained with the reward model p_r only (Eq. 12)
+
+Losses per update (three RMSprop optimisers: critic + mixer, policy, encoder + reward model):
+  L_e  (sum_i p_r(o_i, z_i, a_i) - r_t)^2                                        (Eq. 12)
+  L_TD (Q_tot(s, u) - y)^2, y = r + gamma Q_tot^-(s', max_a Q_c^-(tau', z', a))  (Eq. 6)
+       + an independent TD loss on Q_alone for every transition, so that the lazy action
+       a_l = argmax Q_alone is meaningful even when agents always see each other
+  L_p  (Q_p(tau, a) - phi*(tau, a))^2 where M_i > 0, (Q_p - Q_alone)^2 where M_i = 0  (Eq. 11)
+       phi*(a) = Q_coll(z*, a) - Q_coll(z*, a_l), (z*, a*) = argmax_{z, a} Q_coll    (Eq. 10)
+
+Ablations (``avgm`` config section): ``credit`` greedy | actual (phi with the replayed z) | none
+(Q_coll(z*, a) directly), ``z_dim``, ``neighbours`` visible | all | half_visible.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import torch
+from pydantic import Field
+
+from avgm_arms.config import StrictModel
+from avgm_arms.learners.base import Learner
+from avgm_arms.modules import ActionEncoder, RewardModel, greedy_marginal, make_mixer, select_neighbours
+from avgm_arms.modules.avgm import gather_neighbours, marginal, straight_through
+
+
+class AVGMConfig(StrictModel):
+    """AVGM options (defaults from the paper's appendix where it gives them)."""
+
+    credit: Literal["greedy", "actual", "none"] = Field(
+        "greedy", description="policy target: greedy marginal contribution (paper), actual "
+        "(replayed z), none (Q_coll(z*, a))")
+    z_dim: int = Field(32, ge=1, description="Z, the number of action categories")
+    neighbours: Literal["visible", "all", "half_visible"] = Field(
+        "visible", description="whose actions the encoder sees")
+    max_neighbours: int = Field(4, ge=1, description="K nearest neighbours the encoder attends to")
+    encoder_embed: int = Field(32, ge=1, description="attention embedding size")
+    target_z: Literal["greedy", "replayed"] = Field(
+        "greedy", description="z' in the TD target from the others' greedy Q_p actions or the "
+        "replayed next actions")
+    policy_actions: Literal["taken", "all"] = Field(
+        "taken", description="Eq. 11 on the taken action (paper) or on every action")
+    alone_td: bool = Field(True, description="train Q_alone on every transition (independent TD)")
+    z_usage_decay: float = Field(0.99, gt=0, lt=1, description="EMA decay of category usage")
+    z_min_usage: float = Field(1e-3, ge=0, description="categories used less are left out of z*")
+
+
+class AVGMLearner(Learner):
+    config_key = "avgm"
+    loss_names = ("td_loss", "alone_loss", "policy_loss", "encoder_loss", "z_used", "coop_phi",
+                  "grad_norm")
+
+    def build(self) -> None:
+        c = self.cfg.avgm
+        self.z = c.z_dim
+        self.nets["critic"] = self.agent_net(self.z * self.n_actions + self.n_actions)
+        self.nets["mixer"] = make_mixer("qmix", self.n, self.info.state_dim, embed=self.mcfg.mixer_embed,
+                                        hypernet_embed=self.mcfg.hypernet_embed)
+        self.nets["policy"] = self.agent_net(self.n_actions)
+        self.nets["encoder"] = ActionEncoder(self.in_dim, self.info.rel_dim, self.n_actions, self.z,
+                                             c.encoder_embed, self.mcfg.hidden)
+        self.nets["reward_model"] = RewardModel(self.in_dim, self.z, self.n_actions, self.mcfg.hidden)
+        self.add_targets("critic", "mixer")
+        self.actor = self.nets["policy"]
+        self.add_optimiser("critic", "critic", "mixer")
+        self.add_optimiser("policy", "policy")
+        self.add_optimiser("encoder", "encoder", "reward_model")
+        self.z_usage = torch.zeros(self.z)  # EMA of how often each category is emitted
+        self.usage_steps = 0  # for the EMA's bias correction
+
+    # -- pieces -----------------------------------------------------------------------------------
+    def critic_values(self, net: str, x: torch.Tensor):
+        """x (B, T, N, I) -> Q_coll (B, T, N, Z, A), Q_alone (B, T, N, A)."""
+        out, _ = self.nets[net](x)
+        za = self.z * self.n_actions
+        return out[..., :za].unflatten(-1, (self.z, self.n_actions)), out[..., za:]
+
+    @staticmethod
+    def at_z(q_coll: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        """q_coll (..., Z, A), z (...) long -> (..., A)."""
+        return q_coll.gather(-2, z[..., None, None].expand(*z.shape, 1, q_coll.shape[-1])).squeeze(-2)
+
+    def encode(self, x, idx, valid, relative, actions):
+        """Categories of the neighbours' actions: logits (B, T, N, Z) for agents' inputs x (B, T, N, I)."""
+        rel, act = gather_neighbours(idx, relative, actions)
+        return self.nets["encoder"](x, rel, act, valid)
+
+    def allowed(self) -> torch.Tensor:
+        """(Z,) bool: the categories the encoder has recently emitted (all before the first update)."""
+        if self.usage_steps == 0:
+            return torch.ones(self.z, dtype=torch.bool)
+        usage = self.z_usage / (1 - self.cfg.avgm.z_usage_decay ** self.usage_steps)
+        ok = usage > self.cfg.avgm.z_min_usage
+        return ok if ok.any() else torch.ones_like(ok)
+
+    # -- update -------------------------------------------------------------------------------------
+    def losses(self, batch):
+        c = self.cfg.avgm
+        x = self.agent_inputs(batch.obs)  # (B, T+1, N, I)
+        a, mask = batch.actions, batch.mask  # (B, T, N), (B, T)
+        idx, valid, m = select_neighbours(batch.visible, batch.relative, c.max_neighbours, c.neighbours,
+                                          self.generator)
+        team = m > 0  # (B, T+1, N): M_i > 0 selects Q_coll (Eq. 7)
+
+        # encoder + predictive reward model (Eq. 12), masked over padding
+        logits = self.encode(x[:, :-1], idx[:, :-1], valid[:, :-1], batch.relative[:, :-1], a)
+        z_st, z_idx = straight_through(logits)  # (B, T, N, Z), (B, T, N)
+        p_r = self.nets["reward_model"](x[:, :-1], z_st, a)  # (B, T, N)
+        enc_loss = self.masked_mean((p_r.sum(-1) - batch.reward) ** 2, mask)
+
+        # critic: Q_c -> QMIX -> TD (Eq. 6, 7); z enters without gradient
+        coll, alone = self.critic_values("critic", x)
+        coll_t, alone_t = coll[:, :-1], alone[:, :-1]
+        q_alone = self.gather(alone_t, a)
+        q_c = torch.where(team[:, :-1], self.gather(self.at_z(coll_t, z_idx), a), q_alone)
+        q_tot = self.nets["mixer"](q_c, batch.state[:, :-1])
+        qp_all, _ = self.nets["policy"](x)  # (B, T+1, N, A)
+        with torch.no_grad():
+            greedy_next = qp_all[:, 1:].argmax(-1)
+            if c.target_z == "replayed":  # the replayed a_{t+1}; the greedy action after the last step
+                a_next = torch.cat([a[:, 1:], greedy_next[:, -1:]], 1)
+            else:
+                a_next = greedy_next
+            z_next = self.encode(x[:, 1:], idx[:, 1:], valid[:, 1:], batch.relative[:, 1:], a_next).argmax(-1)
+            tcoll, talone = self.critic_values("target_critic", x)
+            t_alone_max = talone[:, 1:].max(-1).values  # (B, T, N)
+            next_c = torch.where(team[:, 1:], self.at_z(tcoll[:, 1:], z_next).max(-1).values, t_alone_max)
+            y = self.td_target(batch, self.nets["target_mixer"](next_c, batch.state[:, 1:]))
+            y_alone = self.td_target(batch, t_alone_max)
+        td_loss = self.masked_mean((q_tot - y) ** 2, mask)
+        alone_loss = self.masked_mean((q_alone - y_alone) ** 2, mask)
+        critic_loss = td_loss + alone_loss if c.alone_td else td_loss
+
+        # policy (Eq. 9-11): targets from the current critic, no gradient into it
+        with torch.no_grad():
+            coll_d, alone_d = coll_t.detach(), alone_t.detach()
+            lazy = alone_d.argmax(-1)  # a_l (Eq. 9)
+            if c.credit == "greedy":
+                phi, _ = greedy_marginal(coll_d, lazy, self.allowed())
+            elif c.credit == "actual":
+                phi = marginal(self.at_z(coll_d, z_idx), lazy)
+            else:
+                _, z_star = greedy_marginal(coll_d, lazy, self.allowed())
+                phi = self.at_z(coll_d, z_star)
+            target_p = torch.where(team[:, :-1].unsqueeze(-1), phi, alone_d)  # (B, T, N, A)
+        qp = qp_all[:, :-1]
+        if c.policy_actions == "taken":
+            p_err = (self.gather(qp, a) - self.gather(target_p, a)) ** 2
+        else:
+            p_err = ((qp - target_p) ** 2).mean(-1)
+        policy_loss = self.masked_mean(p_err, mask)
+
+        norm = self.step("critic", critic_loss)
+        self.step("policy", policy_loss)
+        self.step("encoder", enc_loss)
+        self.track_usage(z_idx, team[:, :-1], mask)
+        coop = self.info.coop_action
+        return {
+            "td_loss": td_loss.item(),
+            "alone_loss": alone_loss.item(),
+            "policy_loss": policy_loss.item(),
+            "encoder_loss": enc_loss.item(),
+            "z_used": float(self.allowed().sum()),
+            "coop_phi": self.masked_mean(phi[..., coop] * team[:, :-1], mask).item(),
+            "grad_norm": norm,
+        }
+
+    @torch.no_grad()
+    def track_usage(self, z_idx, team, mask) -> None:
+        """EMA of the categories emitted for agents with a team on real steps."""
+        w = (team * mask.unsqueeze(-1)).flatten()
+        counts = torch.zeros(self.z).index_add_(0, z_idx.flatten(), w.float())
+        freq = counts / counts.sum().clamp_min(1.0)
+        d = self.cfg.avgm.z_usage_decay
+        self.z_usage = d * self.z_usage + (1 - d) * freq
+        self.usage_steps += 1
+
+    def extra_state(self):
+        return {"z_usage": self.z_usage.clone(), "usage_steps": self.usage_steps}
+
+    def load_extra_state(self, state):
+        self.z_usage = state["z_usage"].clone()
+        self.usage_steps = state["usage_steps"]

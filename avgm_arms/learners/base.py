@@ -1,0 +1,215 @@
+"""The learner skeleton every algorithm shares.
+
+A learner owns its networks (online and target copies in one ``ModuleDict``), its optimisers and
+the update counter. The skeleton provides what every algorithm needs and would otherwise copy:
+agent inputs, epsilon-greedy acting through ``self.actor`` (one batched forward for all envs),
+TD targets, masked means over padded steps, gradient clipping, hard target-network copies and
+checkpoint state. An algorithm implements ``build()`` and ``losses(batch)`` and nothing else.
+
+Shapes: B episodes, T steps, N agents, A actions, I agent-input size (observation [+ agent id]).
+"""
+
+from __future__ import annotations
+
+import copy
+from typing import TYPE_CHECKING, Any
+
+import torch
+from torch import nn
+
+from avgm_arms.buffer import EpisodeBatch
+from avgm_arms.envs.base import EnvInfo
+from avgm_arms.modules import AgentNet
+
+if TYPE_CHECKING:
+    from avgm_arms.train import RunConfig
+
+
+class Learner:
+    """Base class; subclasses set ``self.actor`` and optimisers in ``build`` and implement ``losses``."""
+
+    #: the RunConfig section holding this algorithm's options (None: it has none)
+    config_key: str | None = None
+    #: keys of the dict ``update`` returns, in metrics.csv column order
+    loss_names: tuple[str, ...] = ("td_loss", "grad_norm")
+
+    def __init__(self, info: EnvInfo, cfg: RunConfig):
+        self.info, self.cfg = info, cfg
+        self.tcfg, self.mcfg = cfg.train, cfg.model
+        self.n, self.n_actions = info.n_agents, info.n_actions
+        self.in_dim = info.obs_dim + (info.n_agents if self.mcfg.agent_id else 0)
+        self.nets = nn.ModuleDict()
+        self.optimisers: dict[str, torch.optim.Optimizer] = {}
+        self.params: dict[str, list[nn.Parameter]] = {}
+        self.updates = 0
+        self.generator = torch.Generator().manual_seed(cfg.seed + 7919)  # learner-side sampling
+        self.actor: AgentNet
+        self.build()
+
+    # -- to implement -----------------------------------------------------------------------------
+    def build(self) -> None:
+        raise NotImplementedError
+
+    def losses(self, batch: EpisodeBatch) -> dict[str, float]:
+        """Compute the losses on ``batch``, take the optimiser steps, return scalars for logging."""
+        raise NotImplementedError
+
+    # -- building helpers ---------------------------------------------------------------------------
+    def agent_net(self, out_dim: int) -> AgentNet:
+        return AgentNet(self.in_dim, out_dim, self.mcfg.hidden, self.mcfg.rnn)
+
+    def add_targets(self, *names: str) -> None:
+        """Create frozen target copies ``target_<name>`` of the named networks."""
+        for name in names:
+            target = copy.deepcopy(self.nets[name])
+            target.requires_grad_(False)
+            self.nets[f"target_{name}"] = target
+
+    def add_optimiser(self, name: str, *nets: str) -> None:
+        params = [p for n in nets for p in self.nets[n].parameters()]
+        t = self.tcfg
+        if t.optimizer == "rmsprop":
+            opt = torch.optim.RMSprop(params, lr=t.lr, alpha=t.rmsprop_alpha, eps=t.optim_eps)
+        else:
+            opt = torch.optim.Adam(params, lr=t.lr, eps=t.optim_eps)
+        self.optimisers[name], self.params[name] = opt, params
+
+    # -- acting -------------------------------------------------------------------------------------
+    def agent_inputs(self, obs: torch.Tensor) -> torch.Tensor:
+        """obs (..., N, O) -> inputs (..., N, I): the observation, plus a one-hot agent id if configured."""
+        if not self.mcfg.agent_id:
+            return obs
+        eye = torch.eye(self.n, dtype=obs.dtype).expand(*obs.shape[:-2], self.n, self.n)
+        return torch.cat([obs, eye], -1)
+
+    def init_hidden(self, batch: int) -> torch.Tensor | None:
+        """Recurrent state (E, N, H) for ``batch`` environments, or None for feed-forward agents."""
+        return torch.zeros(batch, self.n, self.mcfg.hidden) if self.mcfg.rnn else None
+
+    @torch.no_grad()
+    def act(self, obs: torch.Tensor, hidden: torch.Tensor | None, epsilon: float,
+            generator: torch.Generator):
+        """obs (E, N, O) for E environments -> actions (E, N) long, next hidden.
+
+        One batched forward pass of ``self.actor`` for every agent of every environment;
+        epsilon-greedy with ``generator`` (greedy when epsilon == 0).
+        """
+        q, hidden = self.actor(self.agent_inputs(obs).unsqueeze(1), hidden)
+        actions = q[:, 0].argmax(-1)
+        if epsilon > 0:
+            explore = torch.rand(actions.shape, generator=generator) < epsilon
+            random = torch.randint(self.n_actions, actions.shape, generator=generator)
+            actions = torch.where(explore, random, actions)
+        return actions, hidden
+
+    # -- training helpers ---------------------------------------------------------------------------
+    def update(self, batch: EpisodeBatch) -> dict[str, float]:
+        stats = self.losses(batch)
+        self.updates += 1
+        if self.updates % self.tcfg.target_update_interval == 0:
+            self.sync_targets()
+        return stats
+
+    def sync_targets(self) -> None:
+        for name in list(self.nets):
+            if name.startswith("target_"):
+                self.nets[name].load_state_dict(self.nets[name.removeprefix("target_")].state_dict())
+
+    @staticmethod
+    def masked_mean(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        """Mean of x (B, T, ...) over real steps: mask (B, T) is 1 for real steps, 0 for padding."""
+        m = mask.reshape(mask.shape + (1,) * (x.dim() - mask.dim())).expand_as(x)
+        return (x * m).sum() / m.sum().clamp_min(1.0)
+
+    def td_target(self, batch: EpisodeBatch, next_value: torch.Tensor) -> torch.Tensor:
+        """y = r + gamma (1 - terminated) next_value; next_value (B, T) or per agent (B, T, N)."""
+        r, done = batch.reward, batch.terminated
+        if next_value.dim() == 3:
+            r, done = r.unsqueeze(-1), done.unsqueeze(-1)
+        return r + self.tcfg.gamma * (1.0 - done) * next_value
+
+    def step(self, name: str, loss: torch.Tensor) -> float:
+        """One optimiser step on ``loss`` with gradient-norm clipping; returns the pre-clip norm."""
+        opt = self.optimisers[name]
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        norm = nn.utils.clip_grad_norm_(self.params[name], self.tcfg.grad_norm_clip)
+        opt.step()
+        return float(norm)
+
+    @staticmethod
+    def gather(q: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """q (..., A), actions (...) long -> (...)."""
+        return q.gather(-1, actions.unsqueeze(-1)).squeeze(-1)
+
+    # -- checkpointing ------------------------------------------------------------------------------
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "nets": self.nets.state_dict(),
+            "optimisers": {k: o.state_dict() for k, o in self.optimisers.items()},
+            "updates": self.updates,
+            "generator": self.generator.get_state(),
+            "extra": self.extra_state(),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.nets.load_state_dict(state["nets"])
+        for k, o in self.optimisers.items():
+            o.load_state_dict(state["optimisers"][k])
+        self.updates = state["updates"]
+        self.generator.set_state(state["generator"])
+        self.load_extra_state(state.get("extra", {}))
+
+    def extra_state(self) -> dict[str, Any]:
+        return {}
+
+    def load_extra_state(self, state: dict[str, Any]) -> None:
+        pass
+
+
+class ValueLearner(Learner):
+    """Individual Q_i(tau_i, a_i) networks mixed into Q_tot by ``self.mixer_name``; the executed
+    policy is argmax Q_i. IQL, VDN and QMIX are this class with a different mixer; QPLEX and WQMIX
+    override ``mix`` and ``losses``.
+    """
+
+    mixer_name = "qmix"
+
+    def build(self) -> None:
+        self.nets["agent"] = self.agent_net(self.n_actions)
+        self.nets["mixer"] = self.make_mixer()
+        self.add_targets("agent", "mixer")
+        self.actor = self.nets["agent"]
+        self.add_optimiser("td", "agent", "mixer")
+
+    def make_mixer(self) -> nn.Module:
+        from avgm_arms.modules import make_mixer
+
+        return make_mixer(self.mixer_name, self.n, self.info.state_dim, embed=self.mcfg.mixer_embed,
+                          hypernet_embed=self.mcfg.hypernet_embed)
+
+    def mix(self, mixer: nn.Module, chosen: torch.Tensor, max_qs: torch.Tensor, actions: torch.Tensor,
+            states: torch.Tensor) -> torch.Tensor:
+        """chosen, max_qs (B, T, N); actions (B, T, N) long; states (B, T, S) -> Q_tot."""
+        return mixer(chosen, states)
+
+    def q_values(self, batch: EpisodeBatch):
+        """Online Q (B, T+1, N, A) and the targets y for the replayed steps."""
+        x = self.agent_inputs(batch.obs)
+        q, _ = self.nets["agent"](x)
+        with torch.no_grad():
+            tq, _ = self.nets["target_agent"](x)
+            nxt = tq[:, 1:]
+            greedy = (q[:, 1:] if self.tcfg.double_q else nxt).argmax(-1)
+            next_q = self.gather(nxt, greedy)
+            next_tot = self.mix(self.nets["target_mixer"], next_q, next_q, greedy, batch.state[:, 1:])
+            y = self.td_target(batch, next_tot)
+        return q, y
+
+    def losses(self, batch: EpisodeBatch) -> dict[str, float]:
+        q, y = self.q_values(batch)
+        q_t = q[:, :-1]
+        chosen = self.gather(q_t, batch.actions)
+        q_tot = self.mix(self.nets["mixer"], chosen, q_t.max(-1).values, batch.actions, batch.state[:, :-1])
+        loss = self.masked_mean((q_tot - y) ** 2, batch.mask)
+        return {"td_loss": loss.item(), "grad_norm": self.step("td", loss)}
