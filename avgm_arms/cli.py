@@ -1,4 +1,4 @@
-"""Command line: ``avgm-arms rollout|train|eval ...``.
+"""Command line: ``avgm-arms rollout|record|train|eval ...``.
 
 argparse (standard library) parses; every subcommand is a function ``(args) -> int``. Expected
 user errors (:class:`ConfigError`, bad actions, missing files) print one line and exit with status 2.
@@ -15,17 +15,25 @@ from avgm_arms.envs.base import PhysicsError
 
 
 def cmd_rollout(args: argparse.Namespace) -> int:
-    from avgm_arms.rollout import POLICIES, run_episodes
-
-    if args.policy not in POLICIES:
-        raise ConfigError(f"--policy: unknown policy '{args.policy}'; valid: {', '.join(POLICIES)}")
     from avgm_arms.config import parse_overrides
     from avgm_arms.envs import make_env
+    from avgm_arms.rollout import make_policy, run_episodes
 
-    overrides = parse_overrides(args.overrides).get("env", {})
-    env = make_env(args.config, **overrides)
-    for ep in run_episodes(env, args.policy, args.episodes, seed=args.seed):
+    env = make_env(args.config, **parse_overrides(args.overrides).get("env", {}))
+    act = make_policy(env, args.policy, seed=args.seed)
+    for ep in run_episodes(env, act, args.episodes, seed=args.seed):
         print(json.dumps(ep), flush=True)
+    return 0
+
+
+def cmd_record(args: argparse.Namespace) -> int:
+    from avgm_arms.recording import record_episodes
+    from avgm_arms.recording.sources import load_source
+
+    env, act = load_source(args.source, args.policy, args.overrides, seed=args.seed)
+    for ep in record_episodes(env, act, args.out, args.episodes, seed=args.seed, hz=args.hz):
+        print(json.dumps(ep), flush=True)
+    print(f"wrote {args.out}", file=sys.stderr)
     return 0
 
 
@@ -55,6 +63,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=int, default=3)
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=cmd_rollout)
+
+    p = sub.add_parser("record", help="record episodes to a Rerun .rrd file")
+    p.add_argument("source", help="a run directory (latest checkpoint, greedy) or a config / task name")
+    p.add_argument("overrides", nargs="*", help="env.<field>=value overrides (config sources)")
+    p.add_argument("--policy", default=None, help="scripted | random (config sources only)")
+    p.add_argument("--episodes", type=int, default=1)
+    p.add_argument("--out", required=True, help="output .rrd path")
+    p.add_argument("--hz", type=float, default=50.0, help="frames per simulated second (co-lift)")
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(func=cmd_record)
 
     p = sub.add_parser("train", help="train a learner from a run config; prints summary.json")
     p.add_argument("config", nargs="?", help="run config YAML (optional with --resume)")

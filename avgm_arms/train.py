@@ -332,19 +332,27 @@ def train(config: str | Path | None, overrides: list[str] = (), out: str | Path 
     return Trainer(cfg, run_dir).train()
 
 
-def evaluate_dir(run_dir: str | Path, episodes: int | None = None) -> dict[str, Any]:
-    """``avgm-arms eval``: the greedy evaluation of a run's latest checkpoint."""
+def load_run(run_dir: str | Path) -> tuple[Any, Any]:
+    """A run directory's (env, learner) with the learner restored from its latest checkpoint."""
     run_dir = Path(run_dir)
     saved = run_dir / "config.yaml"
     if not saved.is_file():
         raise ConfigError(f"{run_dir} holds no config.yaml (not a run directory)")
     cfg = resolve_config(load_yaml(saved))
-    env_cfg = env_config(cfg.env)
-    runner = Runner(lambda: env_from_config(env_cfg), cfg.train.n_envs)
-    learner = learner_class(cfg.algo)(runner.info, cfg)
+    env = env_from_config(env_config(cfg.env))
+    learner = learner_class(cfg.algo)(env.info, cfg)
     path = run_dir / "checkpoint.pt"
     if not path.is_file():
         raise ConfigError(f"no checkpoint in {run_dir} (expected {path.name})")
     learner.load_state_dict(torch.load(path, weights_only=False)["learner"])
+    return env, learner
+
+
+def evaluate_dir(run_dir: str | Path, episodes: int | None = None) -> dict[str, Any]:
+    """``avgm-arms eval``: the greedy evaluation of a run's latest checkpoint."""
+    env, learner = load_run(run_dir)
+    cfg = learner.cfg
+    env_cfg = env.cfg
+    runner = Runner(lambda: env_from_config(env_cfg), cfg.train.n_envs)
     result = evaluate(learner, runner, cfg.seed, episodes or cfg.train.eval_episodes)
     return {"run_dir": str(run_dir), "algo": cfg.algo, "seed": cfg.seed, **result}

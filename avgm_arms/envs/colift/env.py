@@ -84,6 +84,7 @@ class Env(TeamEnv):
             payload_yaw=float(rng.uniform(-0.05, 0.05)), settle_steps=100,
         )
         self._t = 0
+        self.last_substeps = None
         self._last_action = np.zeros(n, dtype=np.int64)
         self._lift = 0.0
         self._tilt = 0.0
@@ -110,6 +111,9 @@ class Env(TeamEnv):
         # energy: P per macro-step of one actuator at its force limit, summed over substeps run
         energy = cfg.penalty * ph.effort(sensors[: last + 1]).sum(axis=0) / cfg.substeps
         self._lift, self._tilt = float(lift[last]), float(tilt[last])
+        # what a recorder needs of the substeps this macro-step ran (references, no copies)
+        self.last_substeps = {"states": ph.last_states[: last + 1], "lift": lift[: last + 1],
+                              "tilt": tilt[: last + 1]}
 
         self._t += 1
         self._last_action = actions.copy()
@@ -119,6 +123,10 @@ class Env(TeamEnv):
         rewards = np.full(cfg.n_arms, team)
         truncated = (not success) and self._t >= cfg.max_steps
         return self._observe(), rewards, success, truncated, self._infos(energy, success, lone)
+
+    def last_step_seconds(self) -> float:
+        """Simulated seconds the last macro-step ran (shorter than a full step when it succeeded)."""
+        return len(self.last_substeps["states"]) * self.cfg.timestep if self.last_substeps else 0.0
 
     # -- observations -------------------------------------------------------------------------------
     def _visibility(self) -> tuple[np.ndarray, np.ndarray]:

@@ -86,6 +86,28 @@ class ColiftPhysics:
         self._last_states = states[0]
         return sensors[0]
 
+    @property
+    def last_states(self) -> np.ndarray:
+        """(S, nstate) physics state after every substep of the last :meth:`simulate` (for recording)."""
+        return self._last_states
+
+    def body_poses(self, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """World positions (F, nbody, 3) and quaternions (F, nbody, 4, wxyz) for recorded states.
+
+        Runs forward kinematics on a scratch ``MjData``; the simulation's own data is untouched.
+        """
+        m = self.model
+        if not hasattr(self, "_scratch"):
+            self._scratch = mujoco.MjData(m)
+        d = self._scratch
+        pos = np.empty((len(states), m.nbody, 3))
+        quat = np.empty((len(states), m.nbody, 4))
+        for f, state in enumerate(states):  # recording only: a few frames per macro-step
+            mujoco.mj_setState(m, d, state, STATE)
+            mujoco.mj_kinematics(m, d)
+            pos[f], quat[f] = d.xpos, d.xquat
+        return pos, quat
+
     def restore(self, substep: int) -> None:
         """Rewind ``data`` to the state after ``substep`` of the last :meth:`simulate` (episode end)."""
         mujoco.mj_setState(self.model, self.data, self._last_states[substep], STATE)

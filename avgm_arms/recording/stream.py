@@ -1,0 +1,130 @@
+"""A Rerun recording of rollouts written to one ``.rrd`` file, complete even if interrupted.
+
+Timelines (all monotonic over the whole file, so episodes follow each other):
+    sim_time    simulated seconds
+    macro_step  macro-steps since the start of the recording
+    episode     episode index
+
+Entity paths (per agent ``arms/<agent>/...``; the scene itself is logged by a task-specific scene
+logger under ``world/``):
+    arms/<agent>/action     TextLog, the macro-action's name
+    arms/<agent>/energy     Scalars, energy paid this step
+    arms/<agent>/sees       TextLog, which other agents it observes
+    arms/<agent>/q_p        Scalars (one series per action), the executed policy's values   [learned policies]
+    arms/<agent>/phi        Scalars (one series per action), greedy marginal contribution   [AVGM]
+    arms/<agent>/z          Scalars, the action-category the encoder chose                 [AVGM]
+    team/reward, team/return, team/success   Scalars
+"""
+
+from __future__ import annotations
+
+import os
+import uuid
+from pathlib import Path
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+APP_ID = "avgm-arms"
+SIM_TIME, MACRO_STEP, EPISODE = "sim_time", "macro_step", "episode"
+
+
+class Recording:
+    """An ``.rrd`` file being written. Use as a context manager: the file appears, complete, on exit.
+
+    Data streams to ``<path>.part`` and is renamed to ``<path>`` when the recording closes, on normal
+    exit, on an exception and on Ctrl-C alike, so a reader never sees a half-written file under the
+    final name.
+    """
+
+    def __init__(self, path: str | Path, agents: list[str], action_names: tuple[str, ...]):
+        self.path = Path(path)
+        if self.path.suffix != ".rrd":
+            raise ValueError(f"--out: recording path must end in .rrd, got '{self.path}'")
+        parent = self.path.parent
+        if not parent.is_dir() or not os.access(parent, os.W_OK):
+            raise ValueError(f"--out: cannot write '{self.path}': directory '{parent}' is missing or not writable")
+        self.part = self.path.with_name(self.path.name + ".part")
+        self.agents = agents
+        self.action_names = action_names
+        self.rec = rr.RecordingStream(APP_ID, recording_id=str(uuid.uuid4()))
+        self.rec.save(str(self.part))
+        self.sim_time = 0.0
+        self.macro_step = 0
+        self.episode = -1
+        self._return = 0.0
+        self._series_logged: set[str] = set()
+
+    # -- lifecycle ------------------------------------------------------------------------------
+    def __enter__(self) -> Recording:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        self.rec.flush()
+        self.rec.disconnect()
+        if self.part.exists():
+            os.replace(self.part, self.path)
+
+    def blueprint(self, scene: rrb.View) -> None:
+        """Open on the scene beside the team and per-agent time series."""
+        per_agent = [rrb.TimeSeriesView(origin=f"arms/{a}", name=a) for a in self.agents]
+        self.rec.send_blueprint(rrb.Blueprint(
+            rrb.Horizontal(
+                scene,
+                rrb.Vertical(rrb.TimeSeriesView(origin="team", name="team"),
+                             rrb.TimeSeriesView(origin="payload", name="payload"), *per_agent[:4]),
+                rrb.TextLogView(origin="arms", name="macro-actions"),
+                column_shares=[3, 2, 1],
+            ),
+            collapse_panels=True,
+        ))
+
+    # -- timeline --------------------------------------------------------------------------------
+    def set_time(self) -> None:
+        self.rec.set_time(SIM_TIME, duration=self.sim_time)
+        self.rec.set_time(MACRO_STEP, sequence=self.macro_step)
+        self.rec.set_time(EPISODE, sequence=max(self.episode, 0))
+
+    def time_columns(self, times: np.ndarray) -> list:
+        """Index columns for a batch of frames at ``times`` (simulated seconds) within this macro-step."""
+        n = len(times)
+        return [rr.TimeColumn(SIM_TIME, duration=times),
+                rr.TimeColumn(MACRO_STEP, sequence=np.full(n, self.macro_step)),
+                rr.TimeColumn(EPISODE, sequence=np.full(n, self.episode))]
+
+    def begin_episode(self) -> None:
+        self.episode += 1
+        self._return = 0.0
+        self.set_time()
+
+    # -- per macro-step series ----------------------------------------------------------------------
+    def log_step(self, actions: dict, rewards: dict, infos: dict, extras: dict | None, duration: float) -> None:
+        """Log one macro-step's per-agent and team series at the end of the step."""
+        self.macro_step += 1
+        self.sim_time += duration
+        self.set_time()
+        rec, names = self.rec, self.action_names
+        for i, agent in enumerate(self.agents):
+            info = infos[agent]
+            rec.log(f"arms/{agent}/action", rr.TextLog(names[int(actions[agent])]))
+            rec.log(f"arms/{agent}/energy", rr.Scalars(float(info["energy"])))
+            seen = [self.agents[j] for j in np.flatnonzero(info["visible"])]
+            rec.log(f"arms/{agent}/sees", rr.TextLog(", ".join(seen) if seen else "nobody"))
+            for key, values in (extras or {}).items():
+                self._series_names(f"arms/{agent}/{key}", np.ndim(values) - 1)
+                rec.log(f"arms/{agent}/{key}", rr.Scalars(np.atleast_1d(np.asarray(values[i], dtype=float))))
+        team = float(rewards[self.agents[0]])
+        self._return += team
+        rec.log("team/reward", rr.Scalars(team))
+        rec.log("team/return", rr.Scalars(self._return))
+        rec.log("team/success", rr.Scalars(float(bool(infos[self.agents[0]]["success"]))))
+
+    def _series_names(self, path: str, per_action: int) -> None:
+        if path in self._series_logged or not per_action:
+            return
+        self._series_logged.add(path)
+        self.rec.log(path, rr.SeriesLines(names=list(self.action_names)), static=True)
