@@ -1,0 +1,220 @@
+"""Learner pieces: greedy marginal contribution, mixers, masking, shapes; every registered algorithm."""
+
+import copy
+
+import pytest
+import torch
+
+from avgm_arms.buffer import EpisodeBatch
+from avgm_arms.envs.base import EnvInfo
+from avgm_arms.learners import ALGOS, AVGMLearner
+from avgm_arms.modules import ActionEncoder, greedy_marginal, select_neighbours
+from avgm_arms.modules.avgm import gather_neighbours, straight_through
+from avgm_arms.modules.mixers import QMixer, QPLEXMixer, VDNMixer
+from avgm_arms.train import resolve_config
+
+
+def info(n=3, a=4, obs=6, state=5, rel=3, limit=5):
+    return EnvInfo(n, a, obs, state, rel, limit, tuple(f"a{i}" for i in range(a)), 0)
+
+
+def run_cfg(algo="avgm", **sections):
+    return resolve_config({"algo": algo, "env": {"task": "matrix"}, **sections})
+
+
+def random_batch(inf: EnvInfo, b=4, lengths=(5, 3, 1, 4), visible=None, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    t, n = inf.episode_limit, inf.n_agents
+    mask = torch.zeros(b, t)
+    for i, ln in enumerate(lengths):
+        mask[i, :ln] = 1
+    term = torch.zeros(b, t)
+    for i, ln in enumerate(lengths):
+        term[i, ln - 1] = float(ln < t)
+    vis = torch.rand(b, t + 1, n, n, generator=g) < 0.5 if visible is None else visible
+    vis = vis & ~torch.eye(n, dtype=torch.bool)
+    return EpisodeBatch(
+        obs=torch.randn(b, t + 1, n, inf.obs_dim, generator=g),
+        state=torch.randn(b, t + 1, inf.state_dim, generator=g),
+        visible=vis,
+        relative=torch.randn(b, t + 1, n, n, inf.rel_dim, generator=g),
+        actions=torch.randint(inf.n_actions, (b, t, n), generator=g),
+        reward=torch.randn(b, t, generator=g),
+        terminated=term,
+        mask=mask,
+    )
+
+
+# -- greedy marginal contribution (Eq. 10) -----------------------------------------------------------
+def test_greedy_marginal_hand_built_table():
+    # Z = 3 categories (rows) x A = 3 actions (cols); action 0 cooperates.
+    q_coll = torch.tensor([[-1.0, 0.0, 0.1],    # z0: the other is lazy
+                           [2.0, -0.5, -0.4],   # z1: the other cooperates  <- z*, a* = (1, 0)
+                           [5.0, 9.0, 9.0]])    # z2: never emitted by the encoder
+    q_alone = torch.tensor([-0.6, 0.3, 0.2])  # lazy action a_l = 1
+    lazy = q_alone.argmax(-1)
+    allowed = torch.tensor([True, True, False])
+    phi, z_star = greedy_marginal(q_coll, lazy, allowed)
+    assert int(z_star) == 1
+    torch.testing.assert_close(phi, torch.tensor([2.5, 0.0, 0.1]))
+    assert int(phi.argmax()) == 0  # the policy's target prefers cooperating
+    # without the usage mask the untrained row wins and cooperation looks worthless
+    phi_all, z_all = greedy_marginal(q_coll, lazy, None)
+    assert int(z_all) == 2 and phi_all[0] < 0
+    # batched: leading dims pass through, one evaluation for all Z
+    batch = q_coll.expand(2, 3, 3, 3)
+    phi_b, z_b = greedy_marginal(batch, lazy.expand(2, 3), allowed)
+    assert phi_b.shape == (2, 3, 3) and (z_b == 1).all()
+
+
+# -- mixers ---------------------------------------------------------------------------------------
+@pytest.mark.parametrize("mixer_cls", [VDNMixer, QMixer])
+def test_mixer_monotonic(mixer_cls):
+    torch.manual_seed(0)
+    mixer = mixer_cls(4, 7)
+    qs = torch.randn(8, 5, 4, requires_grad=True)
+    states = torch.randn(8, 5, 7)
+    q_tot = mixer(qs, states)
+    assert q_tot.shape == (8, 5)
+    (grad,) = torch.autograd.grad(q_tot.sum(), qs)
+    assert (grad >= 0).all() and (grad > 0).any()
+
+
+def test_qplex_greedy_action_is_agents_greedy():
+    torch.manual_seed(0)
+    n, a = 3, 4
+    mixer = QPLEXMixer(n, 6, a)
+    q = torch.randn(2, 5, n, a)
+    states = torch.randn(2, 5, 6)
+    max_q, greedy = q.max(-1)
+    onehot = torch.nn.functional.one_hot(greedy, a).float()
+    best = mixer(max_q, states, max_qs=max_q, actions=onehot)
+    other = (greedy + 1) % a
+    worse = mixer(q.gather(-1, other[..., None]).squeeze(-1), states, max_qs=max_q,
+                  actions=torch.nn.functional.one_hot(other, a).float())
+    assert (best >= worse).all()
+
+
+# -- masking and shapes ----------------------------------------------------------------------------
+def test_masked_mean_ignores_padding():
+    from avgm_arms.learners.base import Learner
+
+    x = torch.tensor([[1.0, 2.0, 100.0], [3.0, -50.0, 7.0]])
+    mask = torch.tensor([[1.0, 1.0, 0.0], [1.0, 0.0, 0.0]])
+    assert Learner.masked_mean(x, mask).item() == pytest.approx(2.0)
+    per_agent = torch.stack([x, 2 * x], -1)  # (B, T, N) broadcasts the (B, T) mask
+    assert Learner.masked_mean(per_agent, mask).item() == pytest.approx(3.0)
+
+
+@pytest.mark.parametrize("algo", list(ALGOS))
+def test_padding_does_not_change_the_update(algo):
+    inf = info()
+    torch.manual_seed(0)
+    learner = ALGOS[algo](inf, run_cfg(algo))
+    twin = copy.deepcopy(learner)
+    batch = random_batch(inf)
+    noisy = copy.deepcopy(batch)
+    pad = noisy.mask == 0  # (B, T): garbage everywhere after each episode's end
+    noisy.reward[pad] = 1e3
+    noisy.actions[pad] = inf.n_actions - 1
+    noisy.obs[:, 1:][pad] += 1e2  # observations after each episode's last next-observation
+    noisy.visible[:, 1:][pad] = ~noisy.visible[:, 1:][pad]
+    stats_a = learner.update(batch)
+    stats_b = twin.update(noisy)
+    for k in stats_a:
+        if k != "grad_norm":
+            assert stats_a[k] == pytest.approx(stats_b[k], rel=1e-4, abs=1e-6), k
+
+
+@pytest.mark.parametrize("algo", list(ALGOS))
+@pytest.mark.parametrize("rnn", [False, True])
+def test_update_shapes_and_learning_signal(algo, rnn):
+    inf = info(n=3)
+    torch.manual_seed(1)
+    learner = ALGOS[algo](inf, run_cfg(algo, model={"rnn": rnn, "agent_id": True}))
+    before = {k: v.clone() for k, v in learner.nets.state_dict().items()}
+    stats = learner.update(random_batch(inf))
+    assert set(stats) == set(learner.loss_names)
+    assert all(torch.isfinite(torch.tensor(v)) for v in stats.values())
+    changed = [k for k, v in learner.nets.state_dict().items() if not torch.equal(v, before[k])]
+    assert any(not k.startswith("target_") for k in changed)
+    assert not any(k.startswith("target_") for k in changed)  # targets move only on sync
+    obs = torch.randn(5, inf.n_agents, inf.obs_dim)
+    acts, hidden = learner.act(obs, learner.init_hidden(5), 0.0, torch.Generator().manual_seed(0))
+    assert acts.shape == (5, inf.n_agents) and acts.dtype == torch.long
+    assert (hidden is not None) == rnn
+
+
+def test_target_sync_interval():
+    inf = info()
+    learner = ALGOS["qmix"](inf, run_cfg("qmix", train={"target_update_interval": 2}))
+    learner.update(random_batch(inf))
+    agent, target = learner.nets["agent"], learner.nets["target_agent"]
+    assert not all(torch.equal(p, q) for p, q in zip(agent.parameters(), target.parameters()))
+    learner.update(random_batch(inf, seed=1))
+    assert all(torch.equal(p, q) for p, q in zip(agent.parameters(), target.parameters()))
+
+
+@pytest.mark.parametrize("n", [2, 3, 6])
+def test_encoder_with_varying_visible_agents(n):
+    """0, some or all neighbours visible: valid categories, a neighbour mask, M_i counts."""
+    b, t, d, a, k = 2, 3, 3, 5, 4
+    visible = torch.zeros(b, t, n, n, dtype=torch.bool)
+    visible[0, 1, 0, 1] = True  # one agent sees one other
+    visible[1] = ~torch.eye(n, dtype=torch.bool)  # everyone sees everyone
+    relative = torch.randn(b, t, n, n, d)
+    idx, valid, m = select_neighbours(visible, relative, k, "visible")
+    kk = min(k, n - 1)
+    assert idx.shape == valid.shape == (b, t, n, kk) and m.shape == (b, t, n)
+    assert m[0, 0].sum() == 0 and m[0, 1, 0] == 1 and (m[1] == n - 1).all()
+    assert valid.sum(-1).equal(m.clamp(max=kk))
+    # the k nearest are kept: distances of the chosen ones are the smallest
+    dist = relative.norm(dim=-1).masked_fill(~visible, float("inf"))
+    chosen = dist.gather(-1, idx)[1]
+    assert (chosen.max(-1).values <= dist[1].sort(-1).values[..., kk - 1] + 1e-6).all()
+    actions = torch.randint(a, (b, t, n))
+    rel, act = gather_neighbours(idx, relative, actions)
+    assert rel.shape == (b, t, n, kk, d) and act.shape == (b, t, n, kk)
+    assert act[1, 0, 0, 0] == actions[1, 0, idx[1, 0, 0, 0]]
+    enc = ActionEncoder(7, d, a, z_dim=8)
+    logits = enc(torch.randn(b, t, n, 7), rel, act, valid)
+    assert logits.shape == (b, t, n, 8) and torch.isfinite(logits).all()
+    # an agent that sees nobody gets the same category whatever the others do
+    other = enc(torch.zeros(b, t, n, 7), rel, (act + 1) % a, valid)
+    same = enc(torch.zeros(b, t, n, 7), rel, act, valid)
+    torch.testing.assert_close(other[0, 0], same[0, 0])
+    one_hot, index = straight_through(logits)
+    torch.testing.assert_close(one_hot.detach(), torch.nn.functional.one_hot(index, 8).float())
+    assert index.equal(logits.argmax(-1)) and one_hot.requires_grad
+    # "all" ignores visibility, "half_visible" keeps a subset of the visible ones
+    _, valid_all, m_all = select_neighbours(visible, relative, k, "all")
+    assert valid_all.all() and (m_all == n - 1).all()
+    _, valid_half, m_half = select_neighbours(visible, relative, k, "half_visible", torch.Generator().manual_seed(0))
+    assert (valid_half <= valid).all() and m_half.equal(m)
+
+
+def test_avgm_uses_q_alone_without_neighbours():
+    """Eq. 7: with nobody visible the TD prediction is Q_alone; Q_coll gets no gradient."""
+    inf = info(n=2)
+    learner = AVGMLearner(inf, run_cfg())
+    batch = random_batch(inf, visible=torch.zeros(4, 6, 2, 2, dtype=torch.bool))
+    learner.update(batch)
+    head = learner.nets["critic"].head[-1]
+    za = learner.z * inf.n_actions
+    # the gradient of the last update reached only the Q_alone outputs
+    grad = learner.optimisers["critic"].state[head.weight]["square_avg"]
+    assert grad[:za].abs().max() == 0 and grad[za:].abs().max() > 0
+    # with everyone visible the Q_coll outputs learn too
+    learner2 = AVGMLearner(inf, run_cfg())
+    learner2.update(random_batch(inf, visible=torch.ones(4, 6, 2, 2, dtype=torch.bool)))
+    head2 = learner2.nets["critic"].head[-1]
+    assert learner2.optimisers["critic"].state[head2.weight]["square_avg"][:za].abs().max() > 0
+
+
+@pytest.mark.parametrize("credit", ["greedy", "actual", "none"])
+@pytest.mark.parametrize("neighbours", ["visible", "all", "half_visible"])
+def test_avgm_ablations_run(credit, neighbours):
+    inf = info()
+    learner = AVGMLearner(inf, run_cfg(avgm={"credit": credit, "neighbours": neighbours, "z_dim": 8}))
+    stats = learner.update(random_batch(inf))
+    assert all(torch.isfinite(torch.tensor(v)) for v in stats.values())

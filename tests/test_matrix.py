@@ -1,0 +1,49 @@
+"""The non-monotonic matrix game: payoff table for N agents, infos contract, PettingZoo API."""
+
+import itertools
+
+import numpy as np
+import pytest
+from pettingzoo.test import parallel_api_test
+
+from avgm_arms import make_env
+from avgm_arms.config import ConfigError
+
+
+@pytest.mark.parametrize("n_agents,n_actions", [(2, 3), (3, 2), (4, 3)])
+def test_payoff_table(n_agents, n_actions):
+    env = make_env("matrix", n_agents=n_agents, n_actions=n_actions, reward=1.5, penalty=0.7)
+    for joint in itertools.product(range(n_actions), repeat=n_agents):
+        env.reset(seed=0)
+        _, rew, term, trunc, infos = env.step(dict(zip(env.possible_agents, joint)))
+        coop = np.array(joint) == 0
+        expected = 1.5 if coop.all() else -0.7 if coop.any() else 0.0
+        assert all(r == pytest.approx(expected) for r in rew.values())
+        assert all(term.values()) and not any(trunc.values())
+        for i, a in enumerate(env.possible_agents):
+            info = infos[a]
+            assert info["success"] == bool(coop.all())
+            assert bool(info["lone_lift"]) == bool(coop[i] and not coop.all())
+            assert info["visible"].shape == (n_agents,) and info["visible"].sum() == n_agents - 1
+            assert not info["visible"][i]
+            assert info["relative"].shape == (n_agents, env.info.rel_dim)
+        assert sum(float(infos[a]["energy"]) for a in env.possible_agents) == pytest.approx(
+            0.7 if coop.any() and not coop.all() else 0.0)
+
+
+def test_repeated_game_and_api():
+    env = make_env("matrix", episode_limit=3)
+    parallel_api_test(env, num_cycles=10)
+    env.reset(seed=1)
+    for t in range(3):
+        obs, _, term, _, _ = env.step({a: 0 for a in env.possible_agents})
+        assert obs["agent_0"][1] == pytest.approx((t + 1) / 3)
+        assert all(term.values()) == (t == 2)
+    assert env.info.coop_action == 0 and env.action_names[0] == "cooperate"
+
+
+def test_bad_config():
+    with pytest.raises(ConfigError, match="n_agents"):
+        make_env("matrix", n_agents=1)
+    with pytest.raises(ConfigError, match="unknown config key 'env.players'"):
+        make_env("matrix", players=2)

@@ -1,0 +1,115 @@
+"""Training from a config: matrix-game learning, determinism, resume, run directory, CLI errors."""
+
+import csv
+import json
+from pathlib import Path
+
+import pytest
+
+from avgm_arms.cli import main
+from avgm_arms.train import load_config, train
+
+MATRIX = "configs/matrix.yaml"
+QUIET = ["train.progress=false"]
+
+
+def rows(run_dir: Path):
+    with (run_dir / "metrics.csv").open() as f:
+        return [{k: v for k, v in r.items() if k != "wall_time"} for r in csv.DictReader(f)]
+
+
+def without_wall(summary: dict) -> dict:
+    return {k: v for k, v in summary.items() if k != "wall_seconds"}
+
+
+# -- learning on the non-monotonic matrix game ---------------------------------------------------------
+def test_matrix_config_defeats_monotonic_factorisation():
+    """configs/matrix.yaml is chosen with the paper's Eq. 5: R/P < (2 p_l - 1)/(1 - p_l)."""
+    env = load_config(MATRIX).env
+    p_l = 1 - 1 / env["n_actions"]  # the other agent, exploring uniformly, does not cooperate
+    assert env["reward"] / env["penalty"] < (2 * p_l - 1) / (1 - p_l)
+
+
+@pytest.mark.parametrize("algo", ["avgm", "vdn", "qmix"])
+def test_matrix_learning(algo, tmp_path):
+    seeds = (0, 1, 2)
+    success = [
+        train(MATRIX, QUIET + [f"algo={algo}", f"seed={s}"], out=tmp_path / f"s{s}")["success_rate"]
+        for s in seeds
+    ]
+    if algo == "avgm":  # greedy joint action all-cooperate for most seeds
+        assert sum(s == 1.0 for s in success) >= 2, success
+    else:  # monotonic factorisations settle on the lazy joint action
+        assert all(s == 0.0 for s in success), success
+
+
+# -- determinism and resume -------------------------------------------------------------------------
+def test_same_seed_same_metrics(tmp_path):
+    args = QUIET + ["algo=qmix", "env_steps=800"]
+    a = train(MATRIX, args, out=tmp_path / "a")
+    b = train(MATRIX, args, out=tmp_path / "b")
+    c = train(MATRIX, args + ["seed=5"], out=tmp_path / "c")
+    assert rows(tmp_path / "a") == rows(tmp_path / "b")
+    assert without_wall(a) == without_wall(b)
+    assert rows(tmp_path / "a") != rows(tmp_path / "c")
+
+
+@pytest.mark.parametrize("extra", [["algo=avgm", "avgm.neighbours=half_visible"], ["algo=cw_qmix", "model.rnn=true"]])
+def test_resume_matches_uninterrupted(tmp_path, extra):
+    args = QUIET + extra + ["train.eval_interval=200", "train.checkpoint_interval=400"]
+    full = train(MATRIX, args + ["env_steps=1200"], out=tmp_path / "full")
+    half = train(MATRIX, args + ["env_steps=600"], out=tmp_path / "part")
+    assert half["env_steps"] == 600
+    resumed = train(None, ["env_steps=1200"], resume=tmp_path / "part")
+    assert rows(tmp_path / "part") == rows(tmp_path / "full")
+    assert without_wall(resumed) == without_wall(full)
+
+
+# -- run directory and CLI ----------------------------------------------------------------------------
+def test_run_directory_and_eval(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["train", MATRIX, "algo=avgm", "env_steps=600", "seed=3", "train.progress=false",
+                 "--out", str(out)]) == 0
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    for key in ("algo", "seed", "env_steps", "wall_seconds", "success_rate", "return_per_agent", "lone_lift_rate"):
+        assert key in summary
+    assert json.loads((out / "summary.json").read_text()) == summary
+    resolved = load_config(out / "config.yaml")  # the resolved config loads back as it is
+    assert resolved.algo == "avgm" and resolved.seed == 3 and resolved.env["episode_limit"] == 1
+    header = (out / "metrics.csv").read_text().splitlines()[0].split(",")
+    for col in ("env_steps", "episodes", "train_return", "eval_return_per_agent", "eval_success_rate",
+                "eval_lone_lift_rate", "td_loss", "policy_loss", "encoder_loss", "epsilon", "wall_time"):
+        assert col in header
+    assert list((out / "tb").glob("events.out.tfevents.*"))
+    assert (out / "checkpoint.pt").is_file() and not list(out.glob(".*.tmp"))
+    assert main(["eval", str(out), "--episodes", "5"]) == 0
+    ev = json.loads(capsys.readouterr().out)
+    assert ev["episodes"] == 5 and ev["success_rate"] == summary["success_rate"]
+    # a second train into the same directory is refused; --resume is the way
+    assert main(["train", MATRIX, "--out", str(out)]) == 2
+    assert "--resume" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("override,needle", [
+    ("algo=qmx", "unknown algorithm 'qmx'; valid: avgm"),
+    ("trian.lr=0.1", "unknown config key 'trian'"),
+    ("train.bogus=1", "unknown config key 'train.bogus'"),
+    ("train.lr=fast", "train.lr"),
+    ("avgm.credit=lucky", "avgm.credit"),
+    ("env.n_agnets=3", "unknown config key 'env.n_agnets'"),
+    ("env_steps=many", "env_steps"),
+])
+def test_bad_config_is_one_clear_line(tmp_path, capsys, override, needle):
+    assert main(["train", MATRIX, override, "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert needle in err and len(err.splitlines()) == 1 and "Traceback" not in err
+
+
+def test_trains_on_colift(tmp_path):
+    """The trainer takes every size from env.info, so the co-lift task trains unchanged."""
+    pytest.importorskip("mujoco")
+    cfg = Path("configs/colift_2arms.yaml")
+    args = QUIET + ["algo=avgm", "env_steps=60", "train.n_envs=2", "train.batch_size=2",
+                    "train.learning_starts=2", "train.eval_episodes=2", "env.max_steps=5"]
+    summary = train(cfg, args, out=tmp_path / "colift")
+    assert summary["env_steps"] >= 60 and 0.0 <= summary["success_rate"] <= 1.0
