@@ -17,6 +17,10 @@ from avgm_arms.config import ConfigError, StrictModel, load_yaml, validate
 TASKS: dict[str, str] = {
     "colift": "avgm_arms.envs.colift.env",
     "matrix": "avgm_arms.envs.matrix",
+    "grid_lift": "avgm_arms.envs.grid.lift",
+    "grid_triplelift": "avgm_arms.envs.grid.triplelift",
+    "grid_pursuit": "avgm_arms.envs.grid.pursuit",
+    "grid_tiger": "avgm_arms.envs.grid.tiger",
 }
 
 

@@ -1,0 +1,12 @@
+# Grid lift on MAgent2, the paper's appendix Table 2 settings. map_size counts MAgent's border walls
+# (interior = map_size - 2). Change the penalty or the counts with one value, e.g. env.penalty=0.
+env:
+  task: grid_lift
+  n_agents: 3
+  n_cargo: 3
+  min_lifters: 2
+  map_size: 6
+  reward: 1.0
+  penalty: 0.3
+  view_range: 5
+  max_steps: 100
