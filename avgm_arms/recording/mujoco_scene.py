@@ -57,6 +57,8 @@ class MujocoSceneLogger:
         m = self.model
         self.bodies = list(range(1, m.nbody))  # the world body does not move
         self.body_paths = [f"world/{_entity(m.body(b).name)}" for b in self.bodies]
+        self._frames: list[tuple] = []  # per macro-step (times, steps, pos, quat, lift, tilt), sent per episode
+        rec.flushers.append(self.flush)
         self._log_static()
 
     def view(self) -> rrb.View:
@@ -84,35 +86,42 @@ class MujocoSceneLogger:
         log("world/target", rr.LineStrips3D([ring], colors=[[40, 200, 80]], radii=[0.002]), static=True)
 
     def log_reset(self) -> None:
-        """Poses right after reset (one frame) and the initial visibility."""
-        ph = self.env.physics
-        self._log_frames(np.array([self.rec.sim_time]), ph.data.xpos[None, 1:], ph.data.xquat[None, 1:])
+        """Poses right after reset (one frame)."""
+        d = self.env.physics.data
+        t, step = np.array([self.rec.sim_time]), np.array([self.rec.macro_step])
+        self._frames.append((t, step, d.xpos[None, 1:].copy(), d.xquat[None, 1:].copy(), np.zeros(1), np.zeros(1)))
 
     def log_step(self, infos: dict, t0: float) -> None:
         """Frames of the macro-step just run (sampled at ``hz``), starting at simulated time ``t0``."""
         sub = self.env.last_substeps
-        idx = np.arange(self.stride - 1, len(sub["states"]), self.stride)
-        if idx.size == 0 or idx[-1] != len(sub["states"]) - 1:
-            idx = np.append(idx, len(sub["states"]) - 1)  # always include the step's last frame
+        n = len(sub["states"])
+        idx = np.arange(self.stride - 1, n, self.stride)
+        if idx.size == 0 or idx[-1] != n - 1:
+            idx = np.append(idx, n - 1)  # always include the step's last frame
         pos, quat = self.env.physics.body_poses(sub["states"][idx])
-        times = t0 + (idx + 1) * self.dt
-        self._log_frames(times, pos[:, 1:], quat[:, 1:])
-        cols = self.rec.time_columns(times)
-        self.rec.rec.send_columns("payload/lift", indexes=cols, columns=rr.Scalars.columns(scalars=sub["lift"][idx]))
-        self.rec.rec.send_columns("payload/tilt", indexes=cols,
-                                  columns=rr.Scalars.columns(scalars=np.rad2deg(sub["tilt"][idx])))
-        self._log_visibility(infos)
+        step = np.full(len(idx), self.rec.macro_step + 1)  # the macro-step being run
+        self._frames.append((t0 + (idx + 1) * self.dt, step, pos[:, 1:], quat[:, 1:], sub["lift"][idx],
+                             np.rad2deg(sub["tilt"][idx])))
+        self._log_visibility(infos, t0 + n * self.dt)
 
-    def _log_frames(self, times: np.ndarray, pos: np.ndarray, quat: np.ndarray) -> None:
-        cols = self.rec.time_columns(times)
+    def flush(self) -> None:
+        """Send the buffered frames: one Transform3D column per body, one Scalars column per series."""
+        if not self._frames:
+            return
+        times, steps, pos, quat, lift, tilt = (np.concatenate(x) for x in zip(*self._frames))
+        self._frames.clear()
+        cols = self.rec.time_columns(times, steps, np.full(len(times), self.rec.episode))
+        send = self.rec.rec.send_columns
         for k, path in enumerate(self.body_paths):
-            self.rec.rec.send_columns(path, indexes=cols, columns=rr.Transform3D.columns(
-                translation=pos[:, k], quaternion=_xyzw(quat[:, k])))
+            send(path, indexes=cols, columns=rr.Transform3D.columns(translation=pos[:, k], quaternion=_xyzw(quat[:, k])))
+        send("payload/lift", indexes=cols, columns=rr.Scalars.columns(scalars=lift))
+        send("payload/tilt", indexes=cols, columns=rr.Scalars.columns(scalars=tilt))
 
-    def _log_visibility(self, infos: dict) -> None:
+    def _log_visibility(self, infos: dict, t: float) -> None:
         grip = self.env.physics.grip_pos
         lines = [[grip[i], grip[j]] for i, a in enumerate(self.rec.agents)
                  for j in np.flatnonzero(infos[a]["visible"]) if i < j]
+        self.rec.set_time(t, self.rec.macro_step + 1)
         self.rec.rec.log("world/visibility", rr.LineStrips3D(lines, colors=[[250, 120, 40]], radii=[0.002]))
 
 

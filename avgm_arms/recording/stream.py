@@ -35,7 +35,8 @@ class Recording:
 
     Data streams to ``<path>.part`` and is renamed to ``<path>`` when the recording closes, on normal
     exit, on an exception and on Ctrl-C alike, so a reader never sees a half-written file under the
-    final name.
+    final name. Series are buffered per episode and sent as columns (one Rerun call per entity and
+    episode instead of one per value: logging calls, not data, are what recording costs).
     """
 
     def __init__(self, path: str | Path, agents: list[str], action_names: tuple[str, ...]):
@@ -55,6 +56,8 @@ class Recording:
         self.episode = -1
         self._return = 0.0
         self._series_logged: set[str] = set()
+        self._rows: dict[str, tuple[str, list, list]] = {}  # path -> (kind, index rows, values)
+        self.flushers: list = [self.flush]  # scene loggers add theirs; all run on every flush
 
     # -- lifecycle ------------------------------------------------------------------------------
     def __enter__(self) -> Recording:
@@ -64,6 +67,8 @@ class Recording:
         self.close()
 
     def close(self) -> None:
+        for flush in self.flushers[::-1]:
+            flush()
         self.rec.flush()
         self.rec.disconnect()
         if self.part.exists():
@@ -84,44 +89,67 @@ class Recording:
         ))
 
     # -- timeline --------------------------------------------------------------------------------
-    def set_time(self) -> None:
-        self.rec.set_time(SIM_TIME, duration=self.sim_time)
-        self.rec.set_time(MACRO_STEP, sequence=self.macro_step)
+    def set_time(self, sim_time: float | None = None, macro_step: int | None = None) -> None:
+        """Stamp the next ``log`` calls (default: the current simulated time and macro-step)."""
+        self.rec.set_time(SIM_TIME, duration=self.sim_time if sim_time is None else sim_time)
+        self.rec.set_time(MACRO_STEP, sequence=self.macro_step if macro_step is None else macro_step)
         self.rec.set_time(EPISODE, sequence=max(self.episode, 0))
 
-    def time_columns(self, times: np.ndarray) -> list:
-        """Index columns for a batch of frames at ``times`` (simulated seconds) within this macro-step."""
-        n = len(times)
-        return [rr.TimeColumn(SIM_TIME, duration=times),
-                rr.TimeColumn(MACRO_STEP, sequence=np.full(n, self.macro_step)),
-                rr.TimeColumn(EPISODE, sequence=np.full(n, self.episode))]
+    @staticmethod
+    def time_columns(times: np.ndarray, steps: np.ndarray, episodes: np.ndarray) -> list:
+        """Index columns for a batch of rows."""
+        return [rr.TimeColumn(SIM_TIME, duration=times), rr.TimeColumn(MACRO_STEP, sequence=steps),
+                rr.TimeColumn(EPISODE, sequence=episodes)]
 
     def begin_episode(self) -> None:
+        for flush in self.flushers[::-1]:
+            flush()
         self.episode += 1
         self._return = 0.0
         self.set_time()
 
     # -- per macro-step series ----------------------------------------------------------------------
     def log_step(self, actions: dict, rewards: dict, infos: dict, extras: dict | None, duration: float) -> None:
-        """Log one macro-step's per-agent and team series at the end of the step."""
+        """Buffer one macro-step's per-agent and team series, stamped at the end of the step."""
         self.macro_step += 1
         self.sim_time += duration
-        self.set_time()
-        rec, names = self.rec, self.action_names
+        names = self.action_names
         for i, agent in enumerate(self.agents):
             info = infos[agent]
-            rec.log(f"arms/{agent}/action", rr.TextLog(names[int(actions[agent])]))
-            rec.log(f"arms/{agent}/energy", rr.Scalars(float(info["energy"])))
+            self._add(f"arms/{agent}/action", "text", names[int(actions[agent])])
+            self._add(f"arms/{agent}/energy", "scalar", float(info["energy"]))
             seen = [self.agents[j] for j in np.flatnonzero(info["visible"])]
-            rec.log(f"arms/{agent}/sees", rr.TextLog(", ".join(seen) if seen else "nobody"))
+            self._add(f"arms/{agent}/sees", "text", ", ".join(seen) if seen else "nobody")
             for key, values in (extras or {}).items():
                 self._series_names(f"arms/{agent}/{key}", np.ndim(values) - 1)
-                rec.log(f"arms/{agent}/{key}", rr.Scalars(np.atleast_1d(np.asarray(values[i], dtype=float))))
+                self._add(f"arms/{agent}/{key}", "scalar", np.atleast_1d(np.asarray(values[i], dtype=float)))
         team = float(rewards[self.agents[0]])
         self._return += team
-        rec.log("team/reward", rr.Scalars(team))
-        rec.log("team/return", rr.Scalars(self._return))
-        rec.log("team/success", rr.Scalars(float(bool(infos[self.agents[0]]["success"]))))
+        self._add("team/reward", "scalar", team)
+        self._add("team/return", "scalar", self._return)
+        self._add("team/success", "scalar", float(bool(infos[self.agents[0]]["success"])))
+
+    def _add(self, path: str, kind: str, value) -> None:
+        rows = self._rows.setdefault(path, (kind, [], []))
+        rows[1].append((self.sim_time, self.macro_step, self.episode))
+        rows[2].append(value)
+
+    def flush(self) -> None:
+        """Send the buffered series as columns."""
+        for path, (kind, index, values) in self._rows.items():
+            if not values:
+                continue
+            cols = self.time_columns(*(np.array(c) for c in zip(*index)))
+            if kind == "text":
+                data = rr.TextLog.columns(text=values)
+            else:
+                v = np.asarray(values, dtype=float)
+                data = rr.Scalars.columns(scalars=v.ravel())
+                if v.ndim == 2:
+                    data = data.partition([v.shape[1]] * len(v))
+            self.rec.send_columns(path, indexes=cols, columns=data)
+            index.clear()
+            values.clear()
 
     def _series_names(self, path: str, per_action: int) -> None:
         if path in self._series_logged or not per_action:
