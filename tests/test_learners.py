@@ -199,16 +199,15 @@ def test_avgm_uses_q_alone_without_neighbours():
     learner = AVGMLearner(inf, run_cfg())
     batch = random_batch(inf, visible=torch.zeros(4, 6, 2, 2, dtype=torch.bool))
     learner.update(batch)
-    head = learner.nets["critic"].head[-1]
-    za = learner.z * inf.n_actions
+    state = learner.optimisers["critic"].state
     # the gradient of the last update reached only the Q_alone outputs
-    grad = learner.optimisers["critic"].state[head.weight]["square_avg"]
-    assert grad[:za].abs().max() == 0 and grad[za:].abs().max() > 0
+    assert state[learner.nets["coll_head"].weight]["square_avg"].abs().max() == 0
+    assert state[learner.nets["critic"].out.weight]["square_avg"].abs().max() > 0
     # with everyone visible the Q_coll outputs learn too
     learner2 = AVGMLearner(inf, run_cfg())
     learner2.update(random_batch(inf, visible=torch.ones(4, 6, 2, 2, dtype=torch.bool)))
-    head2 = learner2.nets["critic"].head[-1]
-    assert learner2.optimisers["critic"].state[head2.weight]["square_avg"][:za].abs().max() > 0
+    state2 = learner2.optimisers["critic"].state
+    assert state2[learner2.nets["coll_head"].weight]["square_avg"].abs().max() > 0
 
 
 @pytest.mark.parametrize("credit", ["greedy", "actual", "none"])

@@ -1,8 +1,9 @@
 """AVGM: adaptive value decomposition with greedy marginal contribution (the paper's Method section).
 
 Networks (parameters shared across agents):
-  critic   one body with two heads: Q_coll(tau_i, z, a) for every category z at once (Z x A values,
-           so the z* search is one batched evaluation) and Q_alone(tau_i, a)
+  critic   one trunk with two heads: Q_alone(tau_i, a) (``critic``) and Q_coll(tau_i, z, a) for
+           every category z at once (``coll_head``: Z x A values, so the z* search is one batched
+           evaluation)
   mixer    QMIX mixer over Q_c (Eq. 7: Q_coll at the encoder's z_i when M_i > 0, else Q_alone)
   policy   Q_p(tau_i, a), the only network used to act (decentralised execution)
   encoder  attention over the neighbours' (relative features, actions) -> z_i (straight-through
@@ -62,27 +63,28 @@ class AVGMLearner(Learner):
     def build(self) -> None:
         c = self.cfg.avgm
         self.z = c.z_dim
-        self.nets["critic"] = self.agent_net(self.z * self.n_actions + self.n_actions)
+        self.nets["critic"] = self.agent_net(self.n_actions)  # Q_alone head on the shared trunk
+        self.nets["coll_head"] = torch.nn.Linear(self.nets["critic"].feature_dim, self.z * self.n_actions)
         self.nets["mixer"] = make_mixer("qmix", self.n, self.info.state_dim, embed=self.mcfg.mixer_embed,
                                         hypernet_embed=self.mcfg.hypernet_embed)
         self.nets["policy"] = self.agent_net(self.n_actions)
         self.nets["encoder"] = ActionEncoder(self.in_dim, self.info.rel_dim, self.n_actions, self.z,
                                              c.encoder_embed, self.mcfg.hidden)
         self.nets["reward_model"] = RewardModel(self.in_dim, self.z, self.n_actions, self.mcfg.hidden)
-        self.add_targets("critic", "mixer")
+        self.add_targets("critic", "coll_head", "mixer")
         self.actor = self.nets["policy"]
-        self.add_optimiser("critic", "critic", "mixer")
+        self.add_optimiser("critic", "critic", "coll_head", "mixer")
         self.add_optimiser("policy", "policy")
         self.add_optimiser("encoder", "encoder", "reward_model")
         self.z_usage = torch.zeros(self.z)  # EMA of how often each category is emitted
         self.usage_steps = 0  # for the EMA's bias correction
 
     # -- pieces -----------------------------------------------------------------------------------
-    def critic_values(self, net: str, x: torch.Tensor):
-        """x (B, T, N, I) -> Q_coll (B, T, N, Z, A), Q_alone (B, T, N, A)."""
-        out, _ = self.nets[net](x)
-        za = self.z * self.n_actions
-        return out[..., :za].unflatten(-1, (self.z, self.n_actions)), out[..., za:]
+    def critic_values(self, prefix: str, x: torch.Tensor):
+        """x (B, T, N, I) -> Q_coll (B, T, N, Z, A), Q_alone (B, T, N, A); prefix "" or "target_"."""
+        feat, _ = self.nets[prefix + "critic"].features(x)
+        coll = self.nets[prefix + "coll_head"](feat).unflatten(-1, (self.z, self.n_actions))
+        return coll, self.nets[prefix + "critic"].out(feat)
 
     @staticmethod
     def at_z(q_coll: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
@@ -118,7 +120,7 @@ class AVGMLearner(Learner):
         enc_loss = self.masked_mean((p_r.sum(-1) - batch.reward) ** 2, mask)
 
         # critic: Q_c -> QMIX -> TD (Eq. 6, 7); z enters without gradient
-        coll, alone = self.critic_values("critic", x)
+        coll, alone = self.critic_values("", x)
         coll_t, alone_t = coll[:, :-1], alone[:, :-1]
         q_alone = self.gather(alone_t, a)
         q_c = torch.where(team[:, :-1], self.gather(self.at_z(coll_t, z_idx), a), q_alone)
@@ -131,7 +133,7 @@ class AVGMLearner(Learner):
             else:
                 a_next = greedy_next
             z_next = self.encode(x[:, 1:], idx[:, 1:], valid[:, 1:], batch.relative[:, 1:], a_next).argmax(-1)
-            tcoll, talone = self.critic_values("target_critic", x)
+            tcoll, talone = self.critic_values("target_", x)
             t_alone_max = talone[:, 1:].max(-1).values  # (B, T, N)
             next_c = torch.where(team[:, 1:], self.at_z(tcoll[:, 1:], z_next).max(-1).values, t_alone_max)
             y = self.td_target(batch, self.nets["target_mixer"](next_c, batch.state[:, 1:]))

@@ -30,14 +30,21 @@ class AgentNet(nn.Module):
         self.hidden, self.rnn = hidden, rnn
         self.fc_in = nn.Linear(in_dim, hidden)
         self.core = nn.GRU(hidden, hidden, batch_first=True) if rnn else nn.Linear(hidden, hidden)
-        self.head = MLP([hidden, hidden // 2, out_dim])
+        self.fc_mid = nn.Linear(hidden, hidden // 2)
+        self.out = nn.Linear(hidden // 2, out_dim)
+        self.feature_dim = hidden // 2
 
     def forward(self, x: torch.Tensor, h0: torch.Tensor | None = None):
         """x: (B, T, N, I) inputs; h0: (B, N, H) GRU state or None (zeros).
 
-        Returns ``(out (B, T, N, out_dim), h_T (B, N, H) or None)``. The GRU runs over the whole
-        sequence in one call (no Python loop over time).
+        Returns ``(out (B, T, N, out_dim), h_T (B, N, H) or None)``.
         """
+        feat, h_t = self.features(x, h0)
+        return self.out(feat), h_t
+
+    def features(self, x: torch.Tensor, h0: torch.Tensor | None = None):
+        """The last hidden layer (B, T, N, H/2) and h_T; the GRU runs over the whole sequence in one
+        call (no Python loop over time)."""
         b, t, n, _ = x.shape
         y = torch.relu(self.fc_in(x))
         h_t = None
@@ -49,4 +56,4 @@ class AgentNet(nn.Module):
             h_t = h_last.reshape(b, n, self.hidden)
         else:
             y = torch.relu(self.core(y))
-        return self.head(y), h_t
+        return torch.relu(self.fc_mid(y)), h_t

@@ -1,0 +1,93 @@
+"""Learner update speed: time of one update of every algorithm on the same batch, for several N.
+
+    .venv/bin/python tools/bench_learners.py [--agents 2 4 8 12] [--batch 32] [--steps 25] [--repeats 10]
+
+Writes ``results/bench_learners.md`` (a table of milliseconds per update, and AVGM / QMIX). The
+batch mimics co-lift: observation 34, state 37, relative features 3, 5 actions, every agent
+visible to every other (the AVGM encoder attends to its K = 4 nearest).
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import statistics
+import time
+from pathlib import Path
+
+import torch
+
+from avgm_arms.buffer import EpisodeBatch
+from avgm_arms.envs.base import EnvInfo
+from avgm_arms.learners import ALGOS
+from avgm_arms.train import resolve_config
+
+
+def make_batch(info: EnvInfo, b: int, seed: int = 0) -> EpisodeBatch:
+    g = torch.Generator().manual_seed(seed)
+    t, n = info.episode_limit, info.n_agents
+    return EpisodeBatch(
+        obs=torch.randn(b, t + 1, n, info.obs_dim, generator=g),
+        state=torch.randn(b, t + 1, info.state_dim, generator=g),
+        visible=~torch.eye(n, dtype=torch.bool).expand(b, t + 1, n, n),
+        relative=torch.randn(b, t + 1, n, n, info.rel_dim, generator=g),
+        actions=torch.randint(info.n_actions, (b, t, n), generator=g),
+        reward=torch.randn(b, t, generator=g),
+        terminated=torch.zeros(b, t),
+        mask=torch.ones(b, t),
+    )
+
+
+def time_update(algo: str, n: int, b: int, t: int, repeats: int) -> float:
+    info = EnvInfo(n, 5, 34, 37, 3, t, tuple("abcde"), 2)
+    torch.manual_seed(0)
+    learner = ALGOS[algo](info, resolve_config({"algo": algo, "env": {"task": "matrix"}}))
+    batch = make_batch(info, b)
+    for _ in range(3):
+        learner.update(batch)
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        learner.update(batch)
+        times.append(time.perf_counter() - start)
+    return statistics.median(times) * 1e3
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--agents", type=int, nargs="+", default=[2, 4, 8, 12])
+    ap.add_argument("--batch", type=int, default=32, help="episodes per batch")
+    ap.add_argument("--steps", type=int, default=25, help="steps per episode")
+    ap.add_argument("--repeats", type=int, default=10)
+    ap.add_argument("--threads", type=int, default=1, help="torch threads (training default: 1)")
+    ap.add_argument("--out", default="results/bench_learners.md")
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    ms = {a: {n: time_update(a, n, args.batch, args.steps, args.repeats) for n in args.agents} for a in ALGOS}
+    head = "| algorithm | " + " | ".join(f"N={n}" for n in args.agents) + " |"
+    lines = [
+        f"# Learner update speed ({time.strftime('%Y-%m-%d')})",
+        "",
+        f"Median milliseconds per update over {args.repeats} updates (after 3 warm-up updates) on one batch of "
+        f"{args.batch} episodes x {args.steps} steps; observation 34, state 37, 5 actions, MLP agents "
+        f"(hidden 64), torch {torch.__version__}, {args.threads} thread(s), {platform.processor() or platform.machine()}, "
+        f"{torch.get_num_threads()} torch thread(s).",
+        "",
+        f"Command: `.venv/bin/python tools/bench_learners.py --agents {' '.join(map(str, args.agents))} "
+        f"--batch {args.batch} --steps {args.steps} --repeats {args.repeats} --threads {args.threads}`",
+        "",
+        head,
+        "|" + "---|" * (len(args.agents) + 1),
+    ]
+    for a, row in ms.items():
+        lines.append(f"| {a} | " + " | ".join(f"{row[n]:.1f}" for n in args.agents) + " |")
+    lines.append("| **avgm / qmix** | " + " | ".join(f"{ms['avgm'][n] / ms['qmix'][n]:.2f}x" for n in args.agents) + " |")
+    lines.append("| avgm ms per agent | " + " | ".join(f"{ms['avgm'][n] / n:.1f}" for n in args.agents) + " |")
+    text = "\n".join(lines) + "\n"
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(text)
+    print(text)
+
+
+if __name__ == "__main__":
+    main()
