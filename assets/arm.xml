@@ -23,7 +23,7 @@
           <geom name="carriage" class="visual" type="box" size="0.035 0.035 0.03" pos="0 0 0.03" rgba="0.9 0.55 0.1 1" mass="0.2"/>
           <body name="boom" gravcomp="1">
             <joint name="reach" type="slide" axis="1 0 0" range="0 0.7" damping="2"/>
-            <geom name="boom" class="visual" type="box" size="0.06 0.012 0.012" pos="0.06 0 0.03" rgba="0.9 0.55 0.1 1" mass="0.1"/>
+            <geom name="boom" class="visual" type="box" size="0.2 0.012 0.012" pos="-0.09 0 0.03" rgba="0.9 0.55 0.1 1" mass="0.1"/>
             <body name="gripper" pos="0.11 0 0" gravcomp="1">
               <geom name="wrist" class="visual" type="cylinder" size="0.008 0.015" pos="0 0 0.02" rgba="0.3 0.3 0.3 1" mass="0.05"/>
               <!-- suction pad: the only arm geom that collides; margin=gap so that adhesion acts

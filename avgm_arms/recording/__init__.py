@@ -18,6 +18,9 @@ class NoScene:
 
         return rrb.TimeSeriesView(origin="team", name="team")
 
+    def series_views(self) -> list:
+        return []
+
     def log_reset(self) -> None:
         pass
 
@@ -44,7 +47,7 @@ def record_episodes(env, act: Policy, path: str | Path, episodes: int, seed: int
     """Roll out ``episodes`` episodes with ``act`` and write them to ``path`` (.rrd). Returns summaries."""
     with Recording(path, env.possible_agents, env.action_names) as rec:
         scene = scene_logger(rec, env, hz)
-        rec.blueprint(scene.view())
+        rec.blueprint(scene.view(), scene.series_views())
         step_seconds = getattr(env, "last_step_seconds", lambda: 1.0)  # grid tasks: 1 s per step
 
         def on_reset(obs, infos):

@@ -31,17 +31,18 @@ def _xyzw(wxyz: np.ndarray) -> np.ndarray:
 def _shape(gtype: int, size: np.ndarray, color: list[int]):
     """Rerun archetype (and a local offset) drawing one MuJoCo geom."""
     if gtype == G.mjGEOM_BOX:
-        return rr.Boxes3D(half_sizes=[size], colors=[color]), None
+        return rr.Boxes3D(half_sizes=[size], colors=[color], fill_mode="solid"), None
     if gtype == G.mjGEOM_CYLINDER:
-        return rr.Cylinders3D(lengths=[2 * size[1]], radii=[size[0]], colors=[color]), None
+        return rr.Cylinders3D(lengths=[2 * size[1]], radii=[size[0]], colors=[color], fill_mode="solid"), None
     if gtype == G.mjGEOM_SPHERE:
         return rr.Ellipsoids3D(half_sizes=[[size[0]] * 3], colors=[color], fill_mode="solid"), None
     if gtype == G.mjGEOM_ELLIPSOID:
         return rr.Ellipsoids3D(half_sizes=[size], colors=[color], fill_mode="solid"), None
     if gtype == G.mjGEOM_CAPSULE:  # Rerun's capsule starts at the origin and runs along +z
-        return rr.Capsules3D(lengths=[2 * size[1]], radii=[size[0]], colors=[color]), [0, 0, -size[1]]
+        return rr.Capsules3D(lengths=[2 * size[1]], radii=[size[0]], colors=[color], fill_mode="solid"), [0, 0, -size[1]]
     if gtype == G.mjGEOM_PLANE:
-        return rr.Boxes3D(half_sizes=[[size[0], size[1], 0.0005]], centers=[[0, 0, -0.0005]], colors=[color]), None
+        return rr.Boxes3D(half_sizes=[[size[0], size[1], 0.0005]], centers=[[0, 0, -0.0005]], colors=[color],
+                          fill_mode="solid"), None
     raise ValueError(f"geom type {gtype} is not drawn by the recorder")
 
 
@@ -62,7 +63,13 @@ class MujocoSceneLogger:
         self._log_static()
 
     def view(self) -> rrb.View:
-        return rrb.Spatial3DView(origin="world", name="co-lift")
+        r = self.env.physics.spec.ring_radius
+        eye = rrb.archetypes.EyeControls3D(position=[1.6 * r, -2.2 * r, 1.4 * r], look_target=[0, 0, 0.08])
+        return rrb.Spatial3DView(origin="world", name="co-lift", eye_controls=eye)
+
+    def series_views(self) -> list[rrb.View]:
+        return [rrb.TimeSeriesView(origin="payload", contents="$origin/lift", name="payload lift (m)"),
+                rrb.TimeSeriesView(origin="payload", contents="$origin/tilt", name="payload tilt (deg)")]
 
     def _log_static(self) -> None:
         m, log = self.model, self.rec.rec.log

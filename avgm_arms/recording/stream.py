@@ -74,16 +74,15 @@ class Recording:
         if self.part.exists():
             os.replace(self.part, self.path)
 
-    def blueprint(self, scene: rrb.View) -> None:
-        """Open on the scene beside the team and per-agent time series."""
+    def blueprint(self, scene: rrb.View, task_series: list[rrb.View] = ()) -> None:
+        """Open on the scene beside the team, task and per-agent time series."""
         per_agent = [rrb.TimeSeriesView(origin=f"arms/{a}", name=a) for a in self.agents]
         self.rec.send_blueprint(rrb.Blueprint(
             rrb.Horizontal(
                 scene,
-                rrb.Vertical(rrb.TimeSeriesView(origin="team", name="team"),
-                             rrb.TimeSeriesView(origin="payload", name="payload"), *per_agent[:4]),
+                rrb.Vertical(rrb.TimeSeriesView(origin="team", name="team"), *task_series, *per_agent[:4]),
                 rrb.TextLogView(origin="arms", name="macro-actions"),
-                column_shares=[3, 2, 1],
+                column_shares=[5, 3, 2],
             ),
             collapse_panels=True,
         ))
