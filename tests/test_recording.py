@@ -60,7 +60,7 @@ def test_entity_paths(recording):
     paths = set(data)
     for expected in ["/world/payload", "/world/payload/drum", "/world/payload/handle_0", "/world/floor",
                      "/world/arm_0/gripper/pad", "/world/arm_1/carriage", "/world/target",
-                     "/arms/arm_0/action", "/arms/arm_1/energy", "/arms/arm_0/sees",
+                     "/agents/arm_0/action", "/agents/arm_1/energy", "/agents/arm_0/sees",
                      "/team/reward", "/team/return", "/team/success", "/payload/lift", "/payload/tilt"]:
         assert expected in paths, expected
 
@@ -93,7 +93,7 @@ def test_actions_and_rewards_match_the_env(recording):
     rewards, actions, _, _ = unrecorded(2)
     logged_rewards = [v[0] for v in column(data["/team/reward"]["temporal"], "Scalars:scalars")]
     np.testing.assert_allclose(logged_rewards, rewards, rtol=1e-6)
-    logged_actions = [v[0] for v in column(data["/arms/arm_0/action"]["temporal"], "TextLog:text")]
+    logged_actions = [v[0] for v in column(data["/agents/arm_0/action"]["temporal"], "TextLog:text")]
     assert logged_actions == actions
     assert set(logged_actions) <= {"idle", "reach", "grasp_lift", "release", "lower"}
 
@@ -151,3 +151,18 @@ def test_record_cli_errors(args, needle):
 def test_unreadable_run_dir(tmp_path):
     out = _cli("record", str(tmp_path), "--out", str(tmp_path / "x.rrd"))
     assert out.returncode == 2 and "config.yaml" in out.stderr and "Traceback" not in out.stderr
+
+
+def test_grid_recording(tmp_path):
+    env = make_env("grid_lift")
+    path = tmp_path / "grid.rrd"
+    rewards = []
+    summaries = record_episodes(env, make_policy(env, "random", seed=3), path, episodes=1, seed=0)
+    list(run_episodes(env, make_policy(env, "random", seed=3), 1, seed=0,
+                      on_step=lambda a, r, i, e: rewards.append(r["agent_0"])))
+    data = read_rrd(path)
+    for expected in ["/grid/walls", "/grid/agents", "/grid/targets", "/agents/agent_0/action", "/team/reward"]:
+        assert expected in data, expected
+    assert len(column(data["/grid/agents"]["temporal"], "Points2D:positions")) == summaries[0]["steps"] + 1
+    logged = [v[0] for v in column(data["/team/reward"]["temporal"], "Scalars:scalars")]
+    np.testing.assert_allclose(logged, rewards)

@@ -5,14 +5,14 @@ Timelines (all monotonic over the whole file, so episodes follow each other):
     macro_step  macro-steps since the start of the recording
     episode     episode index
 
-Entity paths (per agent ``arms/<agent>/...``; the scene itself is logged by a task-specific scene
+Entity paths (per agent ``agents/<agent>/...``; the scene itself is logged by a task-specific scene
 logger under ``world/``):
-    arms/<agent>/action     TextLog, the macro-action's name
-    arms/<agent>/energy     Scalars, energy paid this step
-    arms/<agent>/sees       TextLog, which other agents it observes
-    arms/<agent>/q_p        Scalars (one series per action), the executed policy's values   [learned policies]
-    arms/<agent>/phi        Scalars (one series per action), greedy marginal contribution   [AVGM]
-    arms/<agent>/z          Scalars, the action-category the encoder chose                 [AVGM]
+    agents/<agent>/action     TextLog, the macro-action's name
+    agents/<agent>/energy     Scalars, energy paid this step
+    agents/<agent>/sees       TextLog, which other agents it observes
+    agents/<agent>/q_p        Scalars (one series per action), the executed policy's values   [learned policies]
+    agents/<agent>/phi        Scalars (one series per action), greedy marginal contribution   [AVGM]
+    agents/<agent>/z          Scalars, the action-category the encoder chose                 [AVGM]
     team/reward, team/return, team/success   Scalars
 """
 
@@ -76,12 +76,12 @@ class Recording:
 
     def blueprint(self, scene: rrb.View, task_series: list[rrb.View] = ()) -> None:
         """Open on the scene beside the team, task and per-agent time series."""
-        per_agent = [rrb.TimeSeriesView(origin=f"arms/{a}", name=a) for a in self.agents]
+        per_agent = [rrb.TimeSeriesView(origin=f"agents/{a}", name=a) for a in self.agents]
         self.rec.send_blueprint(rrb.Blueprint(
             rrb.Horizontal(
                 scene,
                 rrb.Vertical(rrb.TimeSeriesView(origin="team", name="team"), *task_series, *per_agent[:4]),
-                rrb.TextLogView(origin="arms", name="macro-actions"),
+                rrb.TextLogView(origin="agents", name="macro-actions"),
                 column_shares=[5, 3, 2],
             ),
             collapse_panels=True,
@@ -115,13 +115,13 @@ class Recording:
         names = self.action_names
         for i, agent in enumerate(self.agents):
             info = infos[agent]
-            self._add(f"arms/{agent}/action", "text", names[int(actions[agent])])
-            self._add(f"arms/{agent}/energy", "scalar", float(info["energy"]))
+            self._add(f"agents/{agent}/action", "text", names[int(actions[agent])])
+            self._add(f"agents/{agent}/energy", "scalar", float(info["energy"]))
             seen = [self.agents[j] for j in np.flatnonzero(info["visible"])]
-            self._add(f"arms/{agent}/sees", "text", ", ".join(seen) if seen else "nobody")
+            self._add(f"agents/{agent}/sees", "text", ", ".join(seen) if seen else "nobody")
             for key, values in (extras or {}).items():
-                self._series_names(f"arms/{agent}/{key}", np.ndim(values) - 1)
-                self._add(f"arms/{agent}/{key}", "scalar", np.atleast_1d(np.asarray(values[i], dtype=float)))
+                self._series_names(f"agents/{agent}/{key}", np.ndim(values) - 1)
+                self._add(f"agents/{agent}/{key}", "scalar", np.atleast_1d(np.asarray(values[i], dtype=float)))
         team = float(rewards[self.agents[0]])
         self._return += team
         self._add("team/reward", "scalar", team)
