@@ -223,3 +223,16 @@ def test_train_smoke(tmp_path, algo):
                                                "train.eval_interval=600", "train.eval_episodes=2",
                                                "train.progress=false"], out=tmp_path / algo)
     assert summary["env_steps"] >= 600 and (tmp_path / algo / "metrics.csv").is_file()
+
+
+# -- scripted reference ----------------------------------------------------------------------------
+@pytest.mark.parametrize("task,k", [("grid_lift", 2), ("grid_triplelift", 3)])
+def test_scripted_cooperation_pays(task, k):
+    from avgm_arms.envs.grid.scripted import ScriptedLift, rollout
+
+    env, policy = make_env(task), ScriptedLift()
+    results = np.array([rollout(env, policy, seed) for seed in range(10)])
+    returns, lifts, lone = results.T
+    assert lone.sum() == 0, "the scripted team never attacks alone"
+    assert np.allclose(returns, env.cfg.reward * lifts)
+    assert np.median(lifts) >= 80, "k agents beside one cargo lift it every step"
