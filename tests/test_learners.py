@@ -217,3 +217,20 @@ def test_avgm_ablations_run(credit, neighbours):
     learner = AVGMLearner(inf, run_cfg(avgm={"credit": credit, "neighbours": neighbours, "z_dim": 8}))
     stats = learner.update(random_batch(inf))
     assert all(torch.isfinite(torch.tensor(v)) for v in stats.values())
+
+
+def test_observed_categories_cover_what_the_encoder_emits():
+    """z* may only take categories the encoder emits for this observation (one neighbour: exhaustive)."""
+    inf = info(n=2, a=4)
+    learner = AVGMLearner(inf, run_cfg(avgm={"z_dim": 16}))
+    batch = random_batch(inf, visible=torch.ones(4, 6, 2, 2, dtype=torch.bool))
+    x = learner.agent_inputs(batch.obs[:, :-1])
+    idx, valid, _ = select_neighbours(batch.visible[:, :-1], batch.relative[:, :-1], 4)
+    rel, _ = gather_neighbours(idx, batch.relative[:, :-1], batch.actions)
+    z_replayed = learner.encode(x, idx, valid, batch.relative[:, :-1], batch.actions).argmax(-1)
+    allowed = learner.observed_categories(x, rel, valid, z_replayed)
+    expected = torch.zeros_like(allowed)
+    for b in range(inf.n_actions):  # an independent loop over the partner's action
+        z = learner.encode(x, idx, valid, batch.relative[:, :-1], torch.full_like(batch.actions, b)).argmax(-1)
+        expected |= torch.nn.functional.one_hot(z, 16).bool()
+    assert allowed.equal(expected) and allowed.sum(-1).min() >= 1

@@ -50,6 +50,10 @@ class AVGMConfig(StrictModel):
         "replayed next actions")
     policy_actions: Literal["taken", "all"] = Field(
         "taken", description="Eq. 11 on the taken action (paper) or on every action")
+    z_search: Literal["observed", "usage"] = Field(
+        "observed", description="categories z* may take: those the encoder emits for this "
+        "observation when the neighbours all take one same action (A candidates) or the replayed "
+        "ones (observed), or every category emitted recently anywhere (usage)")
     alone_td: bool = Field(True, description="train Q_alone on every transition (independent TD)")
     z_usage_decay: float = Field(0.99, gt=0, lt=1, description="EMA decay of category usage")
     z_min_usage: float = Field(1e-3, ge=0, description="categories used less are left out of z*")
@@ -96,6 +100,18 @@ class AVGMLearner(Learner):
         rel, act = gather_neighbours(idx, relative, actions)
         return self.nets["encoder"](x, rel, act, valid)
 
+    @torch.no_grad()
+    def observed_categories(self, x, rel, valid, z_replayed) -> torch.Tensor:
+        """(B, T, N, Z) bool: the categories the encoder emits for each agent's observation when
+        every neighbour takes one same action b (all b at once) and for the replayed actions
+        (z_replayed (B, T, N)). With one neighbour that is every category it can emit there.
+
+        x (B, T, N, I); rel (B, T, N, K, D) and valid (B, T, N, K) of the chosen neighbours.
+        """
+        z = self.nets["encoder"].homogeneous(x, rel, valid).argmax(-1)  # (A, B, T, N)
+        seen = torch.nn.functional.one_hot(z, self.z).any(0)
+        return seen | torch.nn.functional.one_hot(z_replayed, self.z).bool()
+
     def allowed(self) -> torch.Tensor:
         """(Z,) bool: the categories the encoder has recently emitted (all before the first update)."""
         if self.usage_steps == 0:
@@ -114,7 +130,8 @@ class AVGMLearner(Learner):
         team = m > 0  # (B, T+1, N): M_i > 0 selects Q_coll (Eq. 7)
 
         # encoder + predictive reward model (Eq. 12), masked over padding
-        logits = self.encode(x[:, :-1], idx[:, :-1], valid[:, :-1], batch.relative[:, :-1], a)
+        rel_t, act_t = gather_neighbours(idx[:, :-1], batch.relative[:, :-1], a)  # (B, T, N, K, ...)
+        logits = self.nets["encoder"](x[:, :-1], rel_t, act_t, valid[:, :-1])
         z_st, z_idx = straight_through(logits)  # (B, T, N, Z), (B, T, N)
         p_r = self.nets["reward_model"](x[:, :-1], z_st, a)  # (B, T, N)
         enc_loss = self.masked_mean((p_r.sum(-1) - batch.reward) ** 2, mask)
@@ -146,13 +163,16 @@ class AVGMLearner(Learner):
         with torch.no_grad():
             coll_d, alone_d = coll_t.detach(), alone_t.detach()
             lazy = alone_d.argmax(-1)  # a_l (Eq. 9)
-            if c.credit == "greedy":
-                phi, _ = greedy_marginal(coll_d, lazy, self.allowed())
-            elif c.credit == "actual":
+            if c.credit == "actual":
                 phi = marginal(self.at_z(coll_d, z_idx), lazy)
             else:
-                _, z_star = greedy_marginal(coll_d, lazy, self.allowed())
-                phi = self.at_z(coll_d, z_star)
+                if c.z_search == "observed":
+                    allowed = self.observed_categories(x[:, :-1], rel_t, valid[:, :-1], z_idx)
+                else:
+                    allowed = self.allowed()
+                phi, z_star = greedy_marginal(coll_d, lazy, allowed)
+                if c.credit == "none":
+                    phi = self.at_z(coll_d, z_star)
             target_p = torch.where(team[:, :-1].unsqueeze(-1), phi, alone_d)  # (B, T, N, A)
         qp = qp_all[:, :-1]
         if c.policy_actions == "taken":

@@ -59,7 +59,12 @@ class ActionEncoder(nn.Module):
     """z_i = f(u_i^-): attention over the neighbours' (relative features, action one-hot), queried
     from agent i's own observation (not its action), to the logits of Z categories.
 
-    An agent with no valid neighbour attends to one all-zero neighbour.
+    The attention weights come from agent i's observation and each neighbour's relative features
+    ("the weight of each a_j ... according to the information of o_i"); the attended values embed
+    the neighbours' actions: e_j = W_rel rel_j + W_act[a_j] + b. An agent with no valid neighbour
+    attends to one all-zero neighbour (e = b). Because the weights do not depend on the actions,
+    :meth:`homogeneous` gets the categories for "every neighbour takes action b", for all b, from
+    one attention pass.
     """
 
     def __init__(self, obs_dim: int, rel_dim: int, n_actions: int, z_dim: int = 32, embed: int = 32,
@@ -67,25 +72,40 @@ class ActionEncoder(nn.Module):
         super().__init__()
         self.n_actions = n_actions
         self.query = nn.Linear(obs_dim, hidden)
-        self.embed = nn.Linear(rel_dim + n_actions, embed)
+        self.embed_rel = nn.Linear(rel_dim, embed)
+        self.embed_act = nn.Embedding(n_actions, embed)
         self.score_q = nn.Linear(hidden, embed)
-        self.score_e = nn.Linear(embed, embed, bias=False)
+        self.score_r = nn.Linear(rel_dim, embed, bias=False)
         self.score_out = nn.Linear(embed, 1)
         self.out = MLP([embed, hidden, z_dim])
+
+    def attention(self, obs, rel, valid):
+        """Weights (..., N, K) over the valid neighbours, slot 0 standing in when there are none,
+        and ``any`` (..., N, 1): whether the agent has a valid neighbour."""
+        any_valid = valid.any(-1, keepdim=True)
+        first = torch.zeros_like(valid)
+        first[..., 0] = True
+        slots = valid | (~any_valid & first)
+        rel = rel * valid.unsqueeze(-1)
+        q = torch.relu(self.query(obs))  # (..., N, hidden)
+        score = self.score_out(torch.relu(self.score_q(q).unsqueeze(-2) + self.score_r(rel))).squeeze(-1)
+        w = torch.softmax(score.masked_fill(~slots, float("-inf")), -1)
+        return w, rel, any_valid
 
     def forward(self, obs, rel, act, valid):
         """obs (..., N, O); rel (..., N, K, D); act (..., N, K) long; valid (..., N, K) bool
         -> logits (..., N, Z)."""
-        feat = torch.cat([rel, F.one_hot(act, self.n_actions).to(rel.dtype)], -1) * valid.unsqueeze(-1)
-        none = ~valid.any(-1, keepdim=True)  # no neighbour: slot 0 holds an all-zero neighbour
-        first = torch.zeros_like(valid)
-        first[..., 0] = True
-        valid = valid | (none & first)
-        e = self.embed(feat)  # (..., N, K, E)
-        q = torch.relu(self.query(obs))  # (..., N, hidden)
-        score = self.score_out(torch.relu(self.score_q(q).unsqueeze(-2) + self.score_e(e))).squeeze(-1)
-        w = torch.softmax(score.masked_fill(~valid, float("-inf")), -1)
+        w, rel, any_valid = self.attention(obs, rel, valid)
+        e = self.embed_rel(rel) + self.embed_act(act) * valid.unsqueeze(-1)  # (..., N, K, E)
         ctx = (w.unsqueeze(-1) * e).sum(-2)
+        return self.out(torch.relu(ctx))
+
+    def homogeneous(self, obs, rel, valid):
+        """Logits (A, ..., N, Z) when every neighbour takes action b, for each of the A actions."""
+        w, rel, any_valid = self.attention(obs, rel, valid)
+        base = (w.unsqueeze(-1) * self.embed_rel(rel)).sum(-2)  # (..., N, E)
+        act = self.embed_act.weight.view(self.n_actions, *([1] * (base.dim() - 1)), -1)
+        ctx = base + act * any_valid  # the weights sum to one over the valid neighbours
         return self.out(torch.relu(ctx))
 
 
@@ -116,8 +136,8 @@ def greedy_marginal(q_coll: torch.Tensor, lazy: torch.Tensor, allowed: torch.Ten
 
     q_coll: (..., Z, A) Q_coll(tau, z, a) for every category and action.
     lazy: (...) long, the lazy action a_l = argmax_a Q_alone(tau, a) (Eq. 9).
-    allowed: (Z,) bool, categories the encoder emits (searching never-emitted ones would pick
-    optimistic values of untrained inputs); None allows all.
+    allowed: (Z,) or (..., Z) bool, categories the encoder emits (searching never-emitted ones
+    would pick optimistic values of untrained inputs); None allows all.
 
     (z*, a*) = argmax_{z, a} Q_coll; phi*(a) = Q_coll(z*, a) - Q_coll(z*, a_l).
     Returns ``phi`` (..., A) and ``z_star`` (...).
