@@ -59,54 +59,59 @@ class ActionEncoder(nn.Module):
     """z_i = f(u_i^-): attention over the neighbours' (relative features, action one-hot), queried
     from agent i's own observation (not its action), to the logits of Z categories.
 
-    The attention weights come from agent i's observation and each neighbour's relative features
-    ("the weight of each a_j ... according to the information of o_i"); the attended values embed
-    the neighbours' actions: e_j = W_rel rel_j + W_act[a_j] + b. An agent with no valid neighbour
-    attends to one all-zero neighbour (e = b). Because the weights do not depend on the actions,
-    :meth:`homogeneous` gets the categories for "every neighbour takes action b", for all b, from
-    one attention pass.
+    Dot-product attention: the query comes from o_i, the keys from each neighbour's relative
+    features [rel_j, |rel_j|], so the weights depend on "the information of o_i" and where the others
+    are, not on their actions. The attended values embed the actions, e_j = W_r rel_j + W_a a_j + b,
+    and since the weights sum to one the context is computed from the weighted means
+    ctx = W_r (sum_j w_j rel_j) + W_a (sum_j w_j a_j) + b, without (..., K, E) temporaries. An
+    agent with no valid neighbour attends to one all-zero neighbour (ctx = b). :meth:`homogeneous`
+    gives the categories for "every neighbour takes action b", for all b, from one attention pass.
     """
 
     def __init__(self, obs_dim: int, rel_dim: int, n_actions: int, z_dim: int = 32, embed: int = 32,
                  hidden: int = 64):
         super().__init__()
-        self.n_actions = n_actions
-        self.query = nn.Linear(obs_dim, hidden)
+        self.n_actions, self.scale = n_actions, embed ** -0.5
+        self.query = MLP([obs_dim, hidden, embed])
+        self.key = nn.Linear(rel_dim + 1, embed)
         self.embed_rel = nn.Linear(rel_dim, embed)
-        self.embed_act = nn.Embedding(n_actions, embed)
-        self.score_q = nn.Linear(hidden, embed)
-        self.score_r = nn.Linear(rel_dim, embed, bias=False)
-        self.score_out = nn.Linear(embed, 1)
+        self.embed_act = nn.Linear(n_actions, embed, bias=False)
         self.out = MLP([embed, hidden, z_dim])
 
     def attention(self, obs, rel, valid):
-        """Weights (..., N, K) over the valid neighbours, slot 0 standing in when there are none,
-        and ``any`` (..., N, 1): whether the agent has a valid neighbour."""
+        """Weights (..., N, K) over the valid neighbours (slot 0 when there are none), the weighted
+        mean of their relative features (..., N, D) and ``any`` (..., N, 1)."""
         any_valid = valid.any(-1, keepdim=True)
         first = torch.zeros_like(valid)
         first[..., 0] = True
         slots = valid | (~any_valid & first)
         rel = rel * valid.unsqueeze(-1)
-        q = torch.relu(self.query(obs))  # (..., N, hidden)
-        score = self.score_out(torch.relu(self.score_q(q).unsqueeze(-2) + self.score_r(rel))).squeeze(-1)
-        w = torch.softmax(score.masked_fill(~slots, float("-inf")), -1)
-        return w, rel, any_valid
+        q = self.query(obs)  # (..., N, E)
+        # score_j = q . (W_k [rel_j, |rel_j|] + b_k), computed in the small relative-feature space
+        feats = torch.cat([rel, rel.norm(dim=-1, keepdim=True)], -1)  # (..., N, K, D+1)
+        q_k = q @ self.key.weight  # (..., N, D+1)
+        score = (feats @ q_k.unsqueeze(-1)).squeeze(-1) + (q @ self.key.bias).unsqueeze(-1)
+        w = torch.softmax((score * self.scale).masked_fill(~slots, float("-inf")), -1)
+        rel_bar = (w.unsqueeze(-2) @ rel).squeeze(-2)
+        return w, rel_bar, any_valid
 
     def forward(self, obs, rel, act, valid):
         """obs (..., N, O); rel (..., N, K, D); act (..., N, K) long; valid (..., N, K) bool
         -> logits (..., N, Z)."""
-        w, rel, any_valid = self.attention(obs, rel, valid)
-        e = self.embed_rel(rel) + self.embed_act(act) * valid.unsqueeze(-1)  # (..., N, K, E)
-        ctx = (w.unsqueeze(-1) * e).sum(-2)
-        return self.out(torch.relu(ctx))
+        w, rel_bar, _ = self.attention(obs, rel, valid)
+        one_hot = F.one_hot(act, self.n_actions).to(rel.dtype) * valid.unsqueeze(-1)
+        act_bar = (w.unsqueeze(-2) @ one_hot).squeeze(-2)  # (..., N, A), weighted action histogram
+        return self.out(self.embed_rel(rel_bar) + self.embed_act(act_bar))
 
     def homogeneous(self, obs, rel, valid):
         """Logits (A, ..., N, Z) when every neighbour takes action b, for each of the A actions."""
-        w, rel, any_valid = self.attention(obs, rel, valid)
-        base = (w.unsqueeze(-1) * self.embed_rel(rel)).sum(-2)  # (..., N, E)
-        act = self.embed_act.weight.view(self.n_actions, *([1] * (base.dim() - 1)), -1)
-        ctx = base + act * any_valid  # the weights sum to one over the valid neighbours
-        return self.out(torch.relu(ctx))
+        _, rel_bar, any_valid = self.attention(obs, rel, valid)
+        first = self.out[0]
+        base = first(self.embed_rel(rel_bar))  # (..., N, hidden)
+        per_action = self.embed_act.weight.T @ first.weight.T  # (A, hidden): W_1 W_a e_b
+        shape = (self.n_actions,) + (1,) * (base.dim() - 1) + (per_action.shape[-1],)
+        h = torch.relu(base + per_action.view(shape) * any_valid)
+        return self.out[2](h)
 
 
 def straight_through(logits: torch.Tensor):
