@@ -68,6 +68,11 @@ class GridEnv(TeamEnv):
     State: MAgent's global minimap at full resolution (L, L, 2 groups) flattened; tiger appends the
     targets' health map (L, L).
     ``coop_action`` is the first attack action; the attacks are ``coop_action .. A - 1``.
+
+    Read-only attributes after reset/step (recording, scripted policies): ``pos`` (N, 2) agent cells
+    (x, y); ``target_pos`` (M, 2) (-1 for dead targets), ``target_alive`` (M,), ``target_health``
+    (M,) as a fraction of full health; ``offsets`` (A, 2) the cell each action moves to / attacks;
+    ``attack_base``, ``k``, ``size``.
     """
 
     metadata = {"name": "grid_v0", "render_modes": [], "is_parallelizable": True}
