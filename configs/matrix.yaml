@@ -15,7 +15,7 @@ env:
   episode_limit: 1
 train:
   n_envs: 8
-  batch_size: 32
+  batch_size: 128
   buffer_size: 500
   learning_starts: 32
   epsilon_anneal_steps: 2000

@@ -54,6 +54,8 @@ class AVGMConfig(StrictModel):
         "observed", description="categories z* may take: those the encoder emits for this "
         "observation when the neighbours all take one same action (A candidates) or the replayed "
         "ones (observed), or every category emitted recently anywhere (usage)")
+    sample_z: bool = Field(True, description="train the encoder on sampled categories z ~ f(u^-) "
+                           "(Gumbel straight-through); the critic always gets the argmax")
     alone_td: bool = Field(True, description="train Q_alone on every transition (independent TD)")
     z_usage_decay: float = Field(0.99, gt=0, lt=1, description="EMA decay of category usage")
     z_min_usage: float = Field(1e-3, ge=0, description="categories used less are left out of z*")
@@ -132,7 +134,8 @@ class AVGMLearner(Learner):
         # encoder + predictive reward model (Eq. 12), masked over padding
         rel_t, act_t = gather_neighbours(idx[:, :-1], batch.relative[:, :-1], a)  # (B, T, N, K, ...)
         logits = self.nets["encoder"](x[:, :-1], rel_t, act_t, valid[:, :-1])
-        z_st, z_idx = straight_through(logits)  # (B, T, N, Z), (B, T, N)
+        z_st, _ = straight_through(logits, self.generator if c.sample_z else None)  # (B, T, N, Z)
+        z_idx = logits.detach().argmax(-1)  # (B, T, N): the category the critic sees
         p_r = self.nets["reward_model"](x[:, :-1], z_st, a)  # (B, T, N)
         enc_loss = self.masked_mean((p_r.sum(-1) - batch.reward) ** 2, mask)
 

@@ -114,8 +114,15 @@ class ActionEncoder(nn.Module):
         return self.out[2](h)
 
 
-def straight_through(logits: torch.Tensor):
-    """Hard one-hot of the argmax with the softmax's gradient. Returns (one_hot (..., Z), index (...))."""
+def straight_through(logits: torch.Tensor, generator: torch.Generator | None = None):
+    """Hard one-hot with the softmax's gradient (straight-through). Returns (one_hot (..., Z), index (...)).
+
+    With a ``generator`` the category is sampled, z ~ f(u^-), by the Gumbel-max trick (the
+    gradient then flows through the Gumbel-softmax); without, it is the argmax.
+    """
+    if generator is not None:
+        u = torch.rand(logits.shape, generator=generator).clamp_(1e-10, 1.0 - 1e-7)
+        logits = logits - torch.log(-torch.log(u))
     soft = torch.softmax(logits, -1)
     index = logits.argmax(-1)
     hard = F.one_hot(index, logits.shape[-1]).to(soft.dtype)
