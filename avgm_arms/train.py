@@ -159,6 +159,7 @@ class Trainer:
         self.env_steps = self.episodes = 0
         self.next_eval, self.next_ckpt = t.eval_interval, t.checkpoint_interval
         self.last_eval_step = -1
+        self.n_evals = 0
         self.wall = 0.0
         self.window: dict[str, list[float]] = {}
         self.last_eval: dict[str, float] = {}
@@ -247,6 +248,9 @@ class Trainer:
     def evaluate_and_log(self, bar) -> None:
         ev = self.evaluate()
         self.last_eval, self.last_eval_step = ev, self.env_steps
+        self.n_evals += 1
+        if self.cfg.train.record_every and self.n_evals % self.cfg.train.record_every == 0:
+            self.record()
         row: dict[str, Any] = {
             "env_steps": self.env_steps,
             "episodes": self.episodes,
@@ -278,6 +282,21 @@ class Trainer:
             bar.set_postfix(ret=f"{row['train_return']:.3g}" if row["train_return"] != "" else "-",
                             eval_ret=f"{ev['return_per_agent']:.3g}", success=f"{ev['success_rate']:.2f}")
 
+    def record(self) -> None:
+        """One greedy evaluation episode to ``recordings/eval_<env_steps>.rrd`` (``record_every``).
+
+        Uses the first env with a fixed reset seed and a greedy policy: no random stream that
+        training draws from is touched, so a run is the same with recording on or off.
+        """
+        from avgm_arms.recording import record_episodes
+        from avgm_arms.recording.sources import GreedyPolicy
+
+        env = self.runner.envs[0]
+        path = self.run_dir / "recordings" / f"eval_{self.env_steps:09d}.rrd"
+        path.parent.mkdir(exist_ok=True)
+        record_episodes(env, GreedyPolicy(env, self.learner), path, episodes=1,
+                        seed=eval_seeds(self.cfg.seed, 1)[0])
+
     # -- checkpoints ----------------------------------------------------------------------------------
     def save_checkpoint(self) -> None:
         state = {
@@ -289,6 +308,7 @@ class Trainer:
             "counters": {
                 "env_steps": self.env_steps, "episodes": self.episodes, "next_eval": self.next_eval,
                 "next_ckpt": self.next_ckpt, "last_eval_step": self.last_eval_step, "wall": self.wall,
+                "n_evals": self.n_evals,
             },
             "window": self.window,
             "last_eval": self.last_eval,
@@ -310,6 +330,7 @@ class Trainer:
         self.env_steps, self.episodes = c["env_steps"], c["episodes"]
         self.next_eval, self.next_ckpt = c["next_eval"], c["next_ckpt"]
         self.last_eval_step, self.wall = c["last_eval_step"], c["wall"]
+        self.n_evals = c.get("n_evals", 0)
         self.window, self.last_eval = state["window"], state["last_eval"]
 
 

@@ -166,3 +166,22 @@ def test_grid_recording(tmp_path):
     assert len(column(data["/grid/agents"]["temporal"], "Points2D:positions")) == summaries[0]["steps"] + 1
     logged = [v[0] for v in column(data["/team/reward"]["temporal"], "Scalars:scalars")]
     np.testing.assert_allclose(logged, rewards)
+
+
+def test_training_records_every_k_evaluations_without_changing_the_run(tmp_path):
+    from avgm_arms.train import train
+
+    common = ["env_steps=400", "train.eval_interval=100", "train.progress=false", "algo=qmix"]
+    train("configs/matrix.yaml", common + ["train.record_every=2"], out=tmp_path / "on")
+    train("configs/matrix.yaml", common, out=tmp_path / "off")
+    recordings = sorted((tmp_path / "on" / "recordings").glob("*.rrd"))
+    assert [p.name for p in recordings] == ["eval_000000200.rrd", "eval_000000400.rrd"]
+    assert not (tmp_path / "off" / "recordings").exists()
+    assert "/team/reward" in read_rrd(recordings[-1])
+
+    def metrics(d):  # everything but the wall-clock column
+        import csv
+        rows = list(csv.DictReader((tmp_path / d / "metrics.csv").open()))
+        return [{k: v for k, v in r.items() if k != "wall_time"} for r in rows]
+
+    assert metrics("on") == metrics("off")
