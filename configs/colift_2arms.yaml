@@ -7,3 +7,20 @@ env:
   penalty: 0.3
   target_height: 0.10
   max_steps: 25
+
+# Training (avgm-arms train configs/colift_2arms.yaml [algo=qmix seed=1 env.n_arms=3 ...]).
+# Every field of train / model / avgm / wqmix / qplex is documented in avgm_arms/train.py and
+# the learner files; values not given here take their defaults (the paper's appendix).
+algo: avgm
+seed: 0
+env_steps: 30000
+train:
+  n_envs: 4
+  batch_size: 32
+  buffer_size: 2000
+  updates_per_collect: 2
+  epsilon_anneal_steps: 12000
+  target_update_interval: 200
+  eval_interval: 2000
+  eval_episodes: 16
+  checkpoint_interval: 5000
