@@ -13,14 +13,16 @@ env:
 # the learner files; values not given here take their defaults (the paper's appendix).
 algo: avgm
 seed: 0
-env_steps: 30000
+env_steps: 16000
 train:
   n_envs: 4
   batch_size: 32
   buffer_size: 2000
   updates_per_collect: 2
-  epsilon_anneal_steps: 12000
+  epsilon_anneal_steps: 8000
   target_update_interval: 200
   eval_interval: 2000
   eval_episodes: 16
-  checkpoint_interval: 5000
+  checkpoint_interval: 4000
+avgm:
+  policy_actions: all  # Eq. 11 on every action: Q_p tracks phi* for the actions it does not take

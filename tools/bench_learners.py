@@ -2,7 +2,8 @@
 
     .venv/bin/python tools/bench_learners.py [--agents 2 4 8 12] [--batch 32] [--steps 25] [--repeats 10]
 
-Writes ``results/bench_learners.md`` (a table of milliseconds per update, and AVGM / QMIX). The
+Writes ``results/bench_learners.md`` (a table of milliseconds per update, and AVGM / QMIX), timed
+as process CPU time by default (one torch thread), so other jobs on the machine do not distort it. The
 batch mimics co-lift: observation 34, state 37, relative features 3, 5 actions, every agent
 visible to every other (the AVGM encoder attends to its K = 4 nearest).
 """
@@ -21,6 +22,9 @@ from avgm_arms.buffer import EpisodeBatch
 from avgm_arms.envs.base import EnvInfo
 from avgm_arms.learners import ALGOS
 from avgm_arms.train import resolve_config
+
+
+CPU_TIME = True  # process CPU time: robust to other processes sharing the machine (one torch thread)
 
 
 def make_batch(info: EnvInfo, b: int, seed: int = 0) -> EpisodeBatch:
@@ -47,9 +51,9 @@ def time_update(algo: str, n: int, b: int, t: int, repeats: int) -> float:
         learner.update(batch)
     times = []
     for _ in range(repeats):
-        start = time.perf_counter()
+        start = time.process_time() if CPU_TIME else time.perf_counter()
         learner.update(batch)
-        times.append(time.perf_counter() - start)
+        times.append((time.process_time() if CPU_TIME else time.perf_counter()) - start)
     return statistics.median(times) * 1e3
 
 
@@ -61,20 +65,23 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=10)
     ap.add_argument("--threads", type=int, default=1, help="torch threads (training default: 1)")
     ap.add_argument("--out", default="results/bench_learners.md")
+    ap.add_argument("--wall", action="store_true", help="wall-clock time instead of process CPU time")
     args = ap.parse_args()
+    global CPU_TIME
+    CPU_TIME = not args.wall
     torch.set_num_threads(args.threads)
     ms = {a: {n: time_update(a, n, args.batch, args.steps, args.repeats) for n in args.agents} for a in ALGOS}
     head = "| algorithm | " + " | ".join(f"N={n}" for n in args.agents) + " |"
     lines = [
         f"# Learner update speed ({time.strftime('%Y-%m-%d')})",
         "",
-        f"Median milliseconds per update over {args.repeats} updates (after 3 warm-up updates) on one batch of "
+        f"Median {'wall-clock' if args.wall else 'process CPU'} milliseconds per update over {args.repeats} updates (after 3 warm-up updates) on one batch of "
         f"{args.batch} episodes x {args.steps} steps; observation 34, state 37, 5 actions, MLP agents "
         f"(hidden 64), torch {torch.__version__}, {args.threads} thread(s), {platform.processor() or platform.machine()}, "
         f"{torch.get_num_threads()} torch thread(s).",
         "",
         f"Command: `.venv/bin/python tools/bench_learners.py --agents {' '.join(map(str, args.agents))} "
-        f"--batch {args.batch} --steps {args.steps} --repeats {args.repeats} --threads {args.threads}`",
+        f"--batch {args.batch} --steps {args.steps} --repeats {args.repeats} --threads {args.threads}{' --wall' if args.wall else ''}`",
         "",
         head,
         "|" + "---|" * (len(args.agents) + 1),
