@@ -74,7 +74,9 @@ def plot(out: Path, algos: list[str], seeds: list[int], title: str) -> None:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
-    for a in algos:
+    styles = ["-", "--", "-.", ":"]
+    markers = ["o", "s", "^", "v", "D", "x", "+"]
+    for k, a in enumerate(algos):
         curves = [read_curve(out / "runs" / f"{a}__{s}") for s in seeds
                   if (out / "runs" / f"{a}__{s}" / "metrics.csv").is_file()]
         if not curves:
@@ -83,14 +85,15 @@ def plot(out: Path, algos: list[str], seeds: list[int], title: str) -> None:
         steps = curves[0][0][:length]
         for ax, idx in zip(axes, (1, 2)):
             vals = np.stack([c[idx][:length] for c in curves])
-            line, = ax.plot(steps, vals.mean(0), label=f"{a} ({len(curves)} seeds)")
+            line, = ax.plot(steps, vals.mean(0), styles[k % 4], marker=markers[k % 7], markersize=4,
+                            label=f"{a} ({len(curves)} seeds)")
             ax.fill_between(steps, vals.min(0), vals.max(0), color=line.get_color(), alpha=0.2)
     axes[0].set_ylabel("greedy success rate")
     axes[1].set_ylabel("greedy return per agent")
     for ax in axes:
         ax.set_xlabel("env steps")
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8)
+    axes[0].legend(fontsize=8, loc="best")
     fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(out / "curves.png", dpi=120)
@@ -112,6 +115,7 @@ def main() -> None:
     jobs = [(a, s) for s in args.seeds for a in args.algos]
     if args.plot_only:
         summaries = [json.loads(p.read_text()) for p in sorted(out.glob("runs/*/summary.json"))]
+        summaries = [s for s in summaries if s["algo"] in args.algos and s["seed"] in args.seeds]
     else:
         with ThreadPoolExecutor(args.jobs) as pool:
             summaries = list(pool.map(lambda j: run_one(args.config, j[0], j[1], out, args.overrides), jobs))
@@ -119,7 +123,8 @@ def main() -> None:
                     *map(str, args.seeds), "--jobs", str(args.jobs), "--out", args.out])
     text = (f"# {Path(args.config).stem}: {', '.join(args.algos)} x seeds {args.seeds}\n\n"
             f"Command: `.venv/bin/python {cmd}` ({time.strftime('%Y-%m-%d')}, {args.jobs} runs at a time; "
-            f"sweep wall time {time.time() - start:.0f} s)\n\n"
+            + ("table and plot rebuilt from the run directories)\n\n" if args.plot_only
+               else f"sweep wall time {time.time() - start:.0f} s)\n\n")
             "Final greedy evaluation of each run (summary.json).\n\n" + table(summaries, args.algos, args.seeds))
     (out / "table.md").write_text(text)
     (out / "summaries.json").write_text(json.dumps(summaries, indent=1))
