@@ -1,6 +1,7 @@
 """Cost of Rerun recording: the same rollouts with and without recording, at several frame rates.
 
     python tools/bench_recording.py [--episodes 6] [--out results/bench_recording.md]
+    python tools/bench_recording.py --training [--out results/bench_recording_training.md]
 
 "off" is the env as training runs it (the env only keeps references to the substep arrays it already
 has, so there is nothing to switch off); "on" writes an .rrd with the 3D scene at ``hz`` frames per
@@ -43,13 +44,45 @@ def bench(n_arms: int, episodes: int, hz: float) -> dict:
     return {"n_arms": n_arms, "hz": hz, "off_s": off, "on_s": on, "overhead": on / off - 1, "mb": size / 2**20}
 
 
+def bench_training(env_steps: int, eval_interval: int, record_every: int) -> dict:
+    """Wall time of a short QMIX training run on 2-arm co-lift with recording every k evaluations."""
+    from avgm_arms.train import train
+
+    with tempfile.TemporaryDirectory() as tmp:
+        summary = train("configs/colift_2arms.yaml", [
+            "algo=qmix", f"env_steps={env_steps}", f"train.eval_interval={eval_interval}",
+            f"train.record_every={record_every}", "train.progress=false"], out=Path(tmp) / "run")
+    return {"record_every": record_every, "wall_s": summary["wall_seconds"]}
+
+
+def training_table(args) -> str:
+    steps, interval = 5000, 1000
+    rows = [bench_training(steps, interval, k) for k in (0, 5, 1)]
+    base = rows[0]["wall_s"]
+    lines = [f"Recording during training, {date.today()}, {platform.machine()}, one core: QMIX on "
+             f"configs/colift_2arms.yaml, {steps} env steps, evaluation every {interval} steps "
+             "(32 greedy episodes), one recorded episode at 50 Hz every record_every evaluations.", "",
+             "| record_every | training wall time (s) | overhead |", "|---:|---:|---:|"]
+    for r in rows:
+        lines.append(f"| {r['record_every'] or 'off'} | {r['wall_s']:.1f} | {100 * (r['wall_s'] / base - 1):+.1f}% |")
+    return "\n".join(lines)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=6)
-    parser.add_argument("--out", default="results/bench_recording.md")
+    parser.add_argument("--training", action="store_true", help="measure recording inside training runs")
+    parser.add_argument("--out", default=None)
     args = parser.parse_args()
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+    if args.training:
+        text = training_table(args)
+        print(text)
+        out = Path(args.out or "results/bench_recording_training.md")
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(text + "\n")
+        return
     rows = [bench(n, args.episodes, hz) for n in (2, 4) for hz in (10.0, 50.0, 250.0)]
     lines = [f"Recording cost, {date.today()}, {platform.machine()}, one core, random macro-actions, "
              f"{args.episodes} episodes of 25 macro-steps (50 s simulated) per row, best of 3.", "",
@@ -60,8 +93,9 @@ def main() -> None:
                      f"{100 * r['overhead']:+.1f}% | {r['mb']:.1f} |")
     text = "\n".join(lines)
     print(text)
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(text + "\n")
+    out = Path(args.out or "results/bench_recording.md")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(text + "\n")
 
 
 if __name__ == "__main__":
