@@ -185,3 +185,26 @@ def test_training_records_every_k_evaluations_without_changing_the_run(tmp_path)
         return [{k: v for k, v in r.items() if k != "wall_time"} for r in rows]
 
     assert metrics("on") == metrics("off")
+
+
+@pytest.mark.parametrize("algo,keys", [("avgm", ("q_p", "phi", "z")), ("qmix", ("q",))])
+def test_recording_a_run_shows_its_credit_assignment(tmp_path, algo, keys):
+    from avgm_arms.train import train
+
+    run = tmp_path / "run"
+    train("configs/colift_2arms.yaml", [f"algo={algo}", "env_steps=60", "train.n_envs=2",
+                                         "train.learning_starts=2", "train.batch_size=2",
+                                         "train.eval_episodes=1", "train.progress=false"], out=run)
+    out = _cli("record", str(run), "--episodes", "1", "--out", str(tmp_path / "run.rrd"))
+    assert out.returncode == 0, out.stderr
+    data = read_rrd(tmp_path / "run.rrd")
+    for key in keys:
+        assert f"/agents/arm_0/{key}" in data, key
+    env = make_env("colift", n_arms=2)
+    actions = [v[0] for v in column(data["/agents/arm_1/action"]["temporal"], "TextLog:text")]
+    greedy = column(data[f"/agents/arm_1/{keys[0]}"]["temporal"], "Scalars:scalars")
+    assert [env.action_names[int(np.argmax(q))] for q in greedy] == actions  # acting is greedy on Q_p
+    if algo == "avgm":
+        phi = column(data["/agents/arm_1/phi"]["temporal"], "Scalars:scalars")
+        assert all(len(p) == len(env.action_names) for p in phi)
+        assert all(0 <= z[0] < 32 for z in column(data["/agents/arm_1/z"]["temporal"], "Scalars:scalars"))

@@ -102,6 +102,12 @@ class Learner:
             actions = torch.where(explore, random, actions)
         return actions, hidden
 
+    @torch.no_grad()
+    def explain(self, obs: torch.Tensor, hidden: torch.Tensor | None) -> dict[str, torch.Tensor]:
+        """What a recording shows of this learner's decision for obs (E, N, O): ``q`` (E, N, A)."""
+        q, _ = self.actor(self.agent_inputs(obs).unsqueeze(1), hidden)
+        return {"q": q[:, 0]}
+
     # -- training helpers ---------------------------------------------------------------------------
     def update(self, batch: EpisodeBatch) -> dict[str, float]:
         stats = self.losses(batch)
