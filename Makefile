@@ -17,8 +17,12 @@ $(VENV)/.installed: pyproject.toml
 
 setup: $(VENV)/.installed
 
+# The main job: train AVGM on 2-arm co-lift, evaluate it greedily, record two greedy episodes.
+DEMO_RUN := runs/demo_colift_2arms_avgm_$(shell date +%Y%m%d_%H%M%S)
 demo: $(VENV)/.installed
-	$(BIN)/avgm-arms rollout configs/colift_2arms.yaml --policy scripted --episodes 3
+	$(BIN)/avgm-arms train configs/colift_2arms.yaml --out $(DEMO_RUN)
+	$(BIN)/avgm-arms eval $(DEMO_RUN)
+	$(BIN)/avgm-arms record $(DEMO_RUN) --episodes 2 --out $(DEMO_RUN)/greedy.rrd
 
 test: $(VENV)/.installed
 	$(BIN)/pytest -q
