@@ -31,7 +31,7 @@ class TrainSection(StrictModel):
     """How to collect, update, evaluate and save."""
 
     n_envs: int = Field(8, ge=1, description="environments stepped together (one batched forward per step)")
-    batch_size: int = Field(32, ge=1, description="episodes per update")
+    batch_size: int = Field(32, ge=1, description="episodes per update (PyMARL practice; the paper says 100)")
     buffer_size: int = Field(2000, ge=1, description="replay capacity in episodes")
     updates_per_collect: int = Field(1, ge=0, description="updates after each collection of n_envs episodes")
     learning_starts: int = Field(32, ge=1, description="episodes in the buffer before updates begin")
@@ -43,7 +43,8 @@ class TrainSection(StrictModel):
     epsilon_start: float = Field(1.0, ge=0, le=1)
     epsilon_finish: float = Field(0.05, ge=0, le=1)
     epsilon_anneal_steps: int = Field(50_000, ge=1, description="env steps of the linear epsilon decay")
-    target_update_interval: int = Field(200, ge=1, description="updates between hard target copies")
+    target_update_interval: int = Field(200, ge=1, description="updates between hard target copies "
+                                        "(the paper: every 200 episodes)")
     grad_norm_clip: float = Field(10.0, gt=0)
     double_q: bool = Field(True, description="value baselines pick the next action with the online net")
     eval_interval: int = Field(5_000, ge=1, description="env steps between greedy evaluations (metrics rows)")

@@ -87,10 +87,20 @@ class AVGMLearner(Learner):
 
     # -- pieces -----------------------------------------------------------------------------------
     def critic_values(self, prefix: str, x: torch.Tensor):
-        """x (B, T, N, I) -> Q_coll (B, T, N, Z, A), Q_alone (B, T, N, A); prefix "" or "target_"."""
+        """x (B, T, N, I) -> Q_coll (B, T, N, Z, A), Q_alone (B, T, N, A), trunk features (B, T, N, F);
+        prefix "" or "target_"."""
         feat, _ = self.nets[prefix + "critic"].features(x)
         coll = self.nets[prefix + "coll_head"](feat).unflatten(-1, (self.z, self.n_actions))
-        return coll, self.nets[prefix + "critic"].out(feat)
+        return coll, self.nets[prefix + "critic"].out(feat), feat
+
+    def coll_at(self, feat: torch.Tensor, z: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
+        """Q_coll(tau, z, a) for one (z, a) per row: feat (..., F), z and a (...) long -> (...).
+
+        Reads only the head's rows z * A + a, so the TD gradient does not pass through all Z x A
+        outputs."""
+        head = self.nets["coll_head"]
+        row = z * self.n_actions + a
+        return (head.weight[row] * feat).sum(-1) + head.bias[row]
 
     @staticmethod
     def at_z(q_coll: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
@@ -110,9 +120,11 @@ class AVGMLearner(Learner):
 
         x (B, T, N, I); rel (B, T, N, K, D) and valid (B, T, N, K) of the chosen neighbours.
         """
-        z = self.nets["encoder"].homogeneous(x, rel, valid).argmax(-1)  # (A, B, T, N)
-        seen = torch.nn.functional.one_hot(z, self.z).any(0)
-        return seen | torch.nn.functional.one_hot(z_replayed, self.z).bool()
+        z = self.nets["encoder"].homogeneous(x, rel, valid).argmax(-1).movedim(0, -1)  # (B, T, N, A)
+        z = torch.where(valid.any(-1, keepdim=True), z, z_replayed.unsqueeze(-1))  # nobody: one category
+        seen = torch.zeros(*z_replayed.shape, self.z, dtype=torch.bool)
+        seen.scatter_(-1, z, True)
+        return seen.scatter_(-1, z_replayed.unsqueeze(-1), True)
 
     def allowed(self) -> torch.Tensor:
         """(Z,) bool: the categories the encoder has recently emitted (all before the first update)."""
@@ -121,20 +133,6 @@ class AVGMLearner(Learner):
         usage = self.z_usage / (1 - self.cfg.avgm.z_usage_decay ** self.usage_steps)
         ok = usage > self.cfg.avgm.z_min_usage
         return ok if ok.any() else torch.ones_like(ok)
-
-    @torch.no_grad()
-    def explain(self, obs: torch.Tensor, hidden: torch.Tensor | None) -> dict[str, torch.Tensor]:
-        """AVGM's credit assignment for obs (E, N, O), for recordings: ``q_p`` (E, N, A) the executed
-        policy, ``phi`` (E, N, A) the greedy marginal contribution phi*(a) and ``z`` (E, N) its z*.
-
-        z* is searched over the categories the encoder has recently emitted (no neighbour actions
-        exist at execution time); nothing here draws from a random generator.
-        """
-        x = self.agent_inputs(obs).unsqueeze(1)  # (E, 1, N, I)
-        coll, alone = self.critic_values("", x)
-        phi, z_star = greedy_marginal(coll, alone.argmax(-1), self.allowed())
-        q_p, _ = self.nets["policy"](x, hidden)
-        return {"q_p": q_p[:, 0], "phi": phi[:, 0], "z": z_star[:, 0]}
 
     # -- update -------------------------------------------------------------------------------------
     def losses(self, batch):
@@ -154,10 +152,12 @@ class AVGMLearner(Learner):
         enc_loss = self.masked_mean((p_r.sum(-1) - batch.reward) ** 2, mask)
 
         # critic: Q_c -> QMIX -> TD (Eq. 6, 7); z enters without gradient
-        coll, alone = self.critic_values("", x)
-        coll_t, alone_t = coll[:, :-1], alone[:, :-1]
+        feat, _ = self.nets["critic"].features(x)  # (B, T+1, N, F)
+        alone_t = self.nets["critic"].out(feat[:, :-1])  # (B, T, N, A)
+        with torch.no_grad():  # every category at once, for the z* search (Eq. 10)
+            coll_t = self.nets["coll_head"](feat[:, :-1]).unflatten(-1, (self.z, self.n_actions))
         q_alone = self.gather(alone_t, a)
-        q_c = torch.where(team[:, :-1], self.gather(self.at_z(coll_t, z_idx), a), q_alone)
+        q_c = torch.where(team[:, :-1], self.coll_at(feat[:, :-1], z_idx, a), q_alone)
         q_tot = self.nets["mixer"](q_c, batch.state[:, :-1])
         qp_all, _ = self.nets["policy"](x)  # (B, T+1, N, A)
         with torch.no_grad():
@@ -167,7 +167,7 @@ class AVGMLearner(Learner):
             else:
                 a_next = greedy_next
             z_next = self.encode(x[:, 1:], idx[:, 1:], valid[:, 1:], batch.relative[:, 1:], a_next).argmax(-1)
-            tcoll, talone = self.critic_values("target_", x)
+            tcoll, talone, _ = self.critic_values("target_", x)
             t_alone_max = talone[:, 1:].max(-1).values  # (B, T, N)
             next_c = torch.where(team[:, 1:], self.at_z(tcoll[:, 1:], z_next).max(-1).values, t_alone_max)
             y = self.td_target(batch, self.nets["target_mixer"](next_c, batch.state[:, 1:]))

@@ -104,14 +104,17 @@ class ActionEncoder(nn.Module):
         return self.out(self.embed_rel(rel_bar) + self.embed_act(act_bar))
 
     def homogeneous(self, obs, rel, valid):
-        """Logits (A, ..., N, Z) when every neighbour takes action b, for each of the A actions."""
-        _, rel_bar, any_valid = self.attention(obs, rel, valid)
+        """Logits (A, ..., N, Z) when every neighbour takes action b, for each of the A actions.
+
+        Rows without a valid neighbour get the logits of a neighbour taking b at the agent's own
+        position; callers ignore them (their category does not depend on anyone's action).
+        """
+        _, rel_bar, _ = self.attention(obs, rel, valid)
         first = self.out[0]
         base = first(self.embed_rel(rel_bar))  # (..., N, hidden)
         per_action = self.embed_act.weight.T @ first.weight.T  # (A, hidden): W_1 W_a e_b
         shape = (self.n_actions,) + (1,) * (base.dim() - 1) + (per_action.shape[-1],)
-        h = torch.relu(base + per_action.view(shape) * any_valid)
-        return self.out[2](h)
+        return self.out[2](torch.relu_(base + per_action.view(shape)))
 
 
 def straight_through(logits: torch.Tensor, generator: torch.Generator | None = None):
