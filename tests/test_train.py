@@ -34,9 +34,10 @@ def test_matrix_config_defeats_monotonic_factorisation():
 def test_matrix_learning(algo, tmp_path):
     seeds = (0, 1, 2)
     success = [
-        train(MATRIX, QUIET + [f"algo={algo}", f"seed={s}"], out=tmp_path / f"s{s}")["success_rate"]
+        train(MATRIX, QUIET + [f"algo={algo}", f"seed={s}", "env_steps=2500"], out=tmp_path / f"s{s}")["success_rate"]
         for s in seeds
     ]
+    # 2500 steps: past the epsilon decay (2000 steps), where the greedy joint action has settled
     if algo == "avgm":  # greedy joint action all-cooperate for most seeds
         assert sum(s == 1.0 for s in success) >= 2, success
     else:  # monotonic factorisations settle on the lazy joint action
