@@ -146,6 +146,9 @@ def main(argv=None) -> int:
     p.add_argument("--source", choices=("eval", "train"), default="eval",
                    help="greedy evaluation columns (eval_*) or the training episodes' (train_*)")
     p.add_argument("--spread", choices=("std", "minmax"), default="std")
+    p.add_argument("--tag-folder", action="store_true",
+                   help="label lines 'algo [folder]' so runs of one algorithm from different folders "
+                        "(code versions, settings) stay apart")
     args = p.parse_args(argv)
     prefix = "eval_" if args.source == "eval" else "train_"
     runs = [r for r in (load_run(d) for d in find_runs(args.runs)) if r is not None]
@@ -155,6 +158,9 @@ def main(argv=None) -> int:
     if prefix == "train_":  # the training columns are named train_return, train_success_rate, ...
         for r in runs:
             r.columns.setdefault("train_return_per_agent", r.columns.get("train_return"))
+    if args.tag_folder:
+        for r in runs:
+            r.algo = f"{r.algo} [{r.path.parent.name}]"
     groups: dict[str, dict[str, list[Run]]] = {}
     for r in sorted(runs, key=lambda r: (r.world, r.algo, r.seed)):
         groups.setdefault(r.world, {}).setdefault(r.algo, []).append(r)
