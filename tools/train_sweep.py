@@ -125,7 +125,7 @@ def main() -> None:
             f"Command: `.venv/bin/python {cmd}` ({time.strftime('%Y-%m-%d')}, {args.jobs} runs at a time; "
             + ("table and plot rebuilt from the run directories)\n\n" if args.plot_only
                else f"sweep wall time {time.time() - start:.0f} s)\n\n")
-            "Final greedy evaluation of each run (summary.json).\n\n" + table(summaries, args.algos, args.seeds))
+            + "Final greedy evaluation of each run (summary.json).\n\n" + table(summaries, args.algos, args.seeds))
     (out / "table.md").write_text(text)
     (out / "summaries.json").write_text(json.dumps(summaries, indent=1))
     plot(out, args.algos, args.seeds, Path(args.config).stem)
