@@ -134,6 +134,20 @@ class AVGMLearner(Learner):
         ok = usage > self.cfg.avgm.z_min_usage
         return ok if ok.any() else torch.ones_like(ok)
 
+    @torch.no_grad()
+    def explain(self, obs: torch.Tensor, hidden: torch.Tensor | None) -> dict[str, torch.Tensor]:
+        """AVGM's credit assignment for obs (E, N, O), for recordings: ``q_p`` (E, N, A) the executed
+        policy, ``phi`` (E, N, A) the greedy marginal contribution phi*(a) and ``z`` (E, N) its z*.
+
+        z* is searched over the categories the encoder has recently emitted (no neighbour actions
+        exist at execution time); nothing here draws from a random generator.
+        """
+        x = self.agent_inputs(obs).unsqueeze(1)  # (E, 1, N, I)
+        coll, alone, _ = self.critic_values("", x)
+        phi, z_star = greedy_marginal(coll, alone.argmax(-1), self.allowed())
+        q_p, _ = self.nets["policy"](x, hidden)
+        return {"q_p": q_p[:, 0], "phi": phi[:, 0], "z": z_star[:, 0]}
+
     # -- update -------------------------------------------------------------------------------------
     def losses(self, batch):
         c = self.cfg.avgm
