@@ -29,6 +29,8 @@ test: $(VENV)/.installed
 
 bench: $(VENV)/.installed
 	$(BIN)/python tools/bench_env.py
+	$(BIN)/python tools/bench_learners.py
+	$(BIN)/python tools/bench_recording.py
 
 clean:
 	rm -rf $(VENV) runs
