@@ -29,6 +29,8 @@ import numpy as np
 from pydantic import Field
 
 import magent2.gridworld as gw
+import pydantic
+from avgm_arms.config import StrictModel
 from avgm_arms.envs.base import EnvInfo, TeamEnv
 
 #: MAgent's move actions for speed 1, in its order, as (dx, dy) grid offsets (y grows downwards).
@@ -265,3 +267,62 @@ class GridEnv(TeamEnv):
         if self.lift_task:
             info["payload_lift"] = float(n_success > 0)
         return info
+
+
+# -- what the four task modules share: configs and envs differ only in defaults and flags ---------
+class GridConfig(StrictModel):
+    """Fields of every grid task; task modules override the defaults (the paper's Table 2)."""
+
+    map_size: MapSize = 6
+    reward: Reward = 1.0
+    penalty: Penalty = 0.3
+    view_range: ViewRange = 5
+    max_neighbours: MaxNeighbours = 3
+    max_steps: MaxSteps = 100
+    seed: Seed = None
+
+
+class CargoConfig(GridConfig):
+    """Lift tasks: immobile, unbreakable cargo lifted by ``min_lifters`` agents attacking together."""
+
+    n_agents: int = Field(3, ge=1, le=64, description="number of agents")
+    n_cargo: int = Field(3, ge=1, le=64, description="number of cargo (immobile, unbreakable)")
+    min_lifters: int = Field(2, ge=1, description="k: agents that must attack a cargo together to lift it")
+
+    @pydantic.model_validator(mode="after")
+    def _fits(self):
+        check_fits(self, self.n_agents, self.n_cargo, self.min_lifters)
+        return self
+
+
+class PreyConfig(GridConfig):
+    """Predator-prey tasks: randomly moving prey captured by ``min_attackers`` agents together."""
+
+    n_agents: int = Field(4, ge=1, le=64, description="number of agents (predators)")
+    n_prey: int = Field(4, ge=1, le=64, description="number of prey (random movers)")
+    min_attackers: int = Field(2, ge=1, description="k: agents that must attack a prey together to capture it")
+    map_size: MapSize = 7
+    reward: Reward = 1.5
+
+    @pydantic.model_validator(mode="after")
+    def _fits(self):
+        check_fits(self, self.n_agents, self.n_prey, self.min_attackers)
+        return self
+
+
+class CargoEnv(GridEnv):
+    """A lift task built from a :class:`CargoConfig`."""
+
+    lift_task = True
+
+    def __init__(self, cfg: CargoConfig):
+        super().__init__(cfg, cfg.n_agents, cfg.n_cargo, cfg.min_lifters)
+
+
+class PreyEnv(GridEnv):
+    """A predator-prey task built from a :class:`PreyConfig`."""
+
+    targets_move = True
+
+    def __init__(self, cfg: PreyConfig, **kwargs):
+        super().__init__(cfg, cfg.n_agents, cfg.n_prey, cfg.min_attackers, **kwargs)

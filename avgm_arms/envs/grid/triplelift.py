@@ -8,39 +8,21 @@ from __future__ import annotations
 
 from typing import Literal
 
-import pydantic
 from pydantic import Field
 
-from avgm_arms.config import StrictModel
 from avgm_arms.envs.grid import core
 
 
-class Config(StrictModel):
+class Config(core.CargoConfig):
     """Grid triplelift (the ``env`` section of a config file)."""
 
     task: Literal["grid_triplelift"] = "grid_triplelift"
-    n_agents: int = Field(3, ge=1, le=64, description="number of agents")
-    n_cargo: int = Field(3, ge=1, le=64, description="number of cargo (immobile, unbreakable)")
     min_lifters: int = Field(3, ge=1, description="k: agents that must attack a cargo together to lift it")
-    map_size: core.MapSize = 6
     reward: core.Reward = 2.0
     penalty: core.Penalty = 0.005
-    view_range: core.ViewRange = 5
-    max_neighbours: core.MaxNeighbours = 3
-    max_steps: core.MaxSteps = 100
-    seed: core.Seed = None
-
-    @pydantic.model_validator(mode="after")
-    def _fits(self):
-        core.check_fits(self, self.n_agents, self.n_cargo, self.min_lifters)
-        return self
 
 
-class Env(core.GridEnv):
+class Env(core.CargoEnv):
     """Grid triplelift; agents ``agent_0 .. agent_{N-1}``."""
 
     metadata = {"name": "grid_triplelift_v0", "render_modes": [], "is_parallelizable": True}
-    lift_task = True
-
-    def __init__(self, cfg: Config):
-        super().__init__(cfg, cfg.n_agents, cfg.n_cargo, cfg.min_lifters)
