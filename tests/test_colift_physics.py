@@ -100,7 +100,6 @@ def test_payload_moves_only_through_physics():
     assert m.nmocap == 0 and m.neq == 0
     jnt = m.body_jntadr[env.physics.payload_body]
     assert m.jnt_type[jnt] == mujoco.mjtJoint.mjJNT_FREE
-    # gravity off: with no arm touching it the payload stays; gravity on: it rests on the floor
     assert m.opt.gravity[2] < 0
 
 

@@ -89,7 +89,7 @@ class Env(TeamEnv):
         self._lift = 0.0
         self._tilt = 0.0
         zeros = np.zeros(n)
-        return self._observe(), self._infos(zeros, False, np.zeros(n, bool))
+        return self._observe_with_infos(zeros, False, np.zeros(n, bool))
 
     def _step(self, actions):
         cfg, ph = self.cfg, self.physics
@@ -122,7 +122,8 @@ class Env(TeamEnv):
         lone = lifting & (lifting.sum() < cfg.min_lifters)
         rewards = np.full(cfg.n_arms, team)
         truncated = (not success) and self._t >= cfg.max_steps
-        return self._observe(), rewards, success, truncated, self._infos(energy, success, lone)
+        obs, infos = self._observe_with_infos(energy, success, lone)
+        return obs, rewards, success, truncated, infos
 
     def last_step_seconds(self) -> float:
         """Simulated seconds the last macro-step ran (shorter than a full step when it succeeded)."""
@@ -141,12 +142,16 @@ class Env(TeamEnv):
         ph = self.physics
         return (np.linalg.norm(ph.grip_pos - ph.handle_pos, axis=-1) < AT_HANDLE).astype(np.float64)
 
-    def _observe(self) -> np.ndarray:
+    def _observe_with_infos(self, energy: np.ndarray, success: bool, lone: np.ndarray):
+        """Observations and infos from one visibility computation."""
+        visible, relative = self._visibility()
+        return self._observe(visible, relative), self._infos(visible, relative, energy, success, lone)
+
+    def _observe(self, visible: np.ndarray, relative: np.ndarray) -> np.ndarray:
         cfg, ph, n = self.cfg, self.physics, self.cfg.n_arms
         q, qd = ph.joint_pos, ph.joint_vel
         scale = np.array([0.6, 0.45, 0.26])
         at_handle = self._at_handle()
-        visible, relative = self._visibility()
         payload = np.array([self._lift / cfg.target_height, self._tilt / self._max_tilt,
                             ph.payload_linvel[2]])
         one_hot = np.eye(len(ctl.ACTIONS))[self._last_action]
@@ -176,8 +181,7 @@ class Env(TeamEnv):
         glob = np.concatenate([ph.payload_pos, ph.payload_quat, ph.payload_linvel, [self._lift]])
         return np.concatenate([glob, arms.ravel()]).astype(np.float32)
 
-    def _infos(self, energy: np.ndarray, success: bool, lone: np.ndarray) -> dict:
-        visible, relative = self._visibility()
+    def _infos(self, visible, relative, energy: np.ndarray, success: bool, lone: np.ndarray) -> dict:
         return {
             "visible": visible, "relative": relative, "energy": energy.astype(np.float64),
             "lone_lift": lone, "payload_lift": float(self._lift), "payload_tilt": float(self._tilt),

@@ -39,12 +39,14 @@ class ColiftPhysics:
         self.handle_sites = np.array([name(mujoco.mjtObj.mjOBJ_SITE, f"handle_{i}") for i in range(n)])
         self.payload_body = name(mujoco.mjtObj.mjOBJ_BODY, "payload")
         self.base_pos = np.stack([m.body(f"arm_{i}/base").pos for i in range(n)])  # (N, 3) world
-        sens = lambda s: slice(m.sensor_adr[name(mujoco.mjtObj.mjOBJ_SENSOR, s)],  # noqa: E731
-                               m.sensor_adr[name(mujoco.mjtObj.mjOBJ_SENSOR, s)] + m.sensor_dim[name(mujoco.mjtObj.mjOBJ_SENSOR, s)])
+
+        def sens(sensor: str) -> slice:
+            k = name(mujoco.mjtObj.mjOBJ_SENSOR, sensor)
+            return slice(m.sensor_adr[k], m.sensor_adr[k] + m.sensor_dim[k])
+
         self.force_sensors = np.array([[sens(f"arm_{i}/{j}_force").start for j in ARM_JOINTS] for i in range(n)])
         self.payload_pos_sensor = sens("payload_pos")
         self.payload_quat_sensor = sens("payload_quat")
-        self.control_dt = None
         self.state = np.empty(mujoco.mj_stateSize(m, STATE))
         self.rest_height = 0.0
         self._runner = rollout.Rollout(nthread=0)
