@@ -18,7 +18,11 @@ train:
   n_envs: 4
   batch_size: 32
   buffer_size: 2000
-  updates_per_collect: 2
+  updates_per_collect: 4  # updates are cheap next to the physics: about one per episode collected
+  # The task takes two macro-steps (reach, grasp_lift). At the paper's 0.99, "both wait one step"
+  # is worth 0.99 of "both lift now", a tie that AVGM's optimistic z* search breaks at random (the
+  # greedy policy then idles at the handles forever); 0.9 separates them. Every algorithm uses it.
+  gamma: 0.9
   epsilon_anneal_steps: 8000
   target_update_interval: 200
   eval_interval: 2000

@@ -61,6 +61,9 @@ def test_greedy_marginal_hand_built_table():
     # without the usage mask the untrained row wins and cooperation looks worthless
     phi_all, z_all = greedy_marginal(q_coll, lazy, None)
     assert int(z_all) == 2 and phi_all[0] < 0
+    # the same search restricted by per-row candidate indices (repeats allowed)
+    phi_c, z_c = greedy_marginal(q_coll, lazy, candidates=torch.tensor([0, 1, 1]))
+    assert int(z_c) == 1 and phi_c.equal(phi)
     # batched: leading dims pass through, one evaluation for all Z
     batch = q_coll.expand(2, 3, 3, 3)
     phi_b, z_b = greedy_marginal(batch, lazy.expand(2, 3), allowed)
@@ -226,9 +229,10 @@ def test_observed_categories_cover_what_the_encoder_emits():
     batch = random_batch(inf, visible=torch.ones(4, 6, 2, 2, dtype=torch.bool))
     x = learner.agent_inputs(batch.obs[:, :-1])
     idx, valid, _ = select_neighbours(batch.visible[:, :-1], batch.relative[:, :-1], 4)
-    rel, _ = gather_neighbours(idx, batch.relative[:, :-1], batch.actions)
     z_replayed = learner.encode(x, idx, valid, batch.relative[:, :-1], batch.actions).argmax(-1)
-    allowed = learner.observed_categories(x, rel, valid, z_replayed)
+    att = learner.attend(x, idx, valid, batch.relative[:, :-1])
+    cand = learner.observed_categories(att, valid, z_replayed)
+    allowed = torch.zeros(*cand.shape[:-1], 16, dtype=torch.bool).scatter_(-1, cand, True)
     expected = torch.zeros_like(allowed)
     for b in range(inf.n_actions):  # an independent loop over the partner's action
         z = learner.encode(x, idx, valid, batch.relative[:, :-1], torch.full_like(batch.actions, b)).argmax(-1)

@@ -12,8 +12,9 @@ Networks (parameters shared across agents):
 Losses per update (three RMSprop optimisers: critic + mixer, policy, encoder + reward model):
   L_e  (sum_i p_r(o_i, z_i, a_i) - r_t)^2                                        (Eq. 12)
   L_TD (Q_tot(s, u) - y)^2, y = r + gamma Q_tot^-(s', max_a Q_c^-(tau', z', a))  (Eq. 6)
-       + an independent TD loss on Q_alone for every transition, so that the lazy action
-       a_l = argmax Q_alone is meaningful even when agents always see each other
+       + an independent TD loss on Q_alone where M_i > 0, so that Q_alone is trained on every
+       transition (through Q_tot where M_i = 0) and the lazy action a_l = argmax Q_alone is
+       meaningful even when agents always see each other
   L_p  (Q_p(tau, a) - phi*(tau, a))^2 where M_i > 0, (Q_p - Q_alone)^2 where M_i = 0  (Eq. 11)
        phi*(a) = Q_coll(z*, a) - Q_coll(z*, a_l), (z*, a*) = argmax_{z, a} Q_coll    (Eq. 10)
 
@@ -31,7 +32,7 @@ from pydantic import Field
 from avgm_arms.config import StrictModel
 from avgm_arms.learners.base import Learner
 from avgm_arms.modules import ActionEncoder, RewardModel, greedy_marginal, make_mixer, select_neighbours
-from avgm_arms.modules.avgm import gather_neighbours, marginal, straight_through
+from avgm_arms.modules.avgm import Attended, marginal, neighbour_actions, neighbour_relative, straight_through
 
 
 class AVGMConfig(StrictModel):
@@ -54,9 +55,13 @@ class AVGMConfig(StrictModel):
         "observed", description="categories z* may take: those the encoder emits for this "
         "observation when the neighbours all take one same action (A candidates) or the replayed "
         "ones (observed), or every category emitted recently anywhere (usage)")
-    sample_z: bool = Field(True, description="train the encoder on sampled categories z ~ f(u^-) "
-                           "(Gumbel straight-through); the critic always gets the argmax")
-    alone_td: bool = Field(True, description="train Q_alone on every transition (independent TD)")
+    sample_z: bool = Field(False, description="train the encoder on sampled categories z ~ f(u^-) "
+                           "(Gumbel straight-through) instead of the argmax (straight-through, as the "
+                           "reference code); the critic always gets the argmax")
+    alone_td: Literal["team", "all", "off"] = Field(
+        "team", description="independent TD loss on Q_alone (team reward) where M_i > 0, so that "
+        "Q_alone is trained on every transition (the mixed TD trains it where M_i = 0); all: on every "
+        "row, competing there with the mixed TD; off: the mixed TD only (the reference code)")
     z_usage_decay: float = Field(0.99, gt=0, lt=1, description="EMA decay of category usage")
     z_min_usage: float = Field(1e-3, ge=0, description="categories used less are left out of z*")
 
@@ -93,38 +98,31 @@ class AVGMLearner(Learner):
         coll = self.nets[prefix + "coll_head"](feat).unflatten(-1, (self.z, self.n_actions))
         return coll, self.nets[prefix + "critic"].out(feat), feat
 
-    def coll_at(self, feat: torch.Tensor, z: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
-        """Q_coll(tau, z, a) for one (z, a) per row: feat (..., F), z and a (...) long -> (...).
-
-        Reads only the head's rows z * A + a, so the TD gradient does not pass through all Z x A
-        outputs."""
-        head = self.nets["coll_head"]
-        row = z * self.n_actions + a
-        return (head.weight[row] * feat).sum(-1) + head.bias[row]
-
     @staticmethod
     def at_z(q_coll: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
         """q_coll (..., Z, A), z (...) long -> (..., A)."""
         return q_coll.gather(-2, z[..., None, None].expand(*z.shape, 1, q_coll.shape[-1])).squeeze(-2)
 
+    def attend(self, x, idx, valid, relative) -> Attended:
+        """The encoder's attention for agents' inputs x (B, T, N, I) over their chosen neighbours."""
+        return self.nets["encoder"].attend(x, neighbour_relative(idx, relative), valid)
+
     def encode(self, x, idx, valid, relative, actions):
         """Categories of the neighbours' actions: logits (B, T, N, Z) for agents' inputs x (B, T, N, I)."""
-        rel, act = gather_neighbours(idx, relative, actions)
-        return self.nets["encoder"](x, rel, act, valid)
+        return self.nets["encoder"].logits(self.attend(x, idx, valid, relative), neighbour_actions(idx, actions))
 
     @torch.no_grad()
-    def observed_categories(self, x, rel, valid, z_replayed) -> torch.Tensor:
-        """(B, T, N, Z) bool: the categories the encoder emits for each agent's observation when
-        every neighbour takes one same action b (all b at once) and for the replayed actions
-        (z_replayed (B, T, N)). With one neighbour that is every category it can emit there.
+    def observed_categories(self, att: Attended, valid, z_replayed) -> torch.Tensor:
+        """(B, T, N, A + 1) long: the categories the encoder emits for each agent's observation when
+        every neighbour takes one same action b (all b at once), then the replayed one (z_replayed
+        (B, T, N)). With one neighbour that is every category it can emit there. An agent without
+        neighbours has one category whatever the others do: the replayed one, repeated.
 
-        x (B, T, N, I); rel (B, T, N, K, D) and valid (B, T, N, K) of the chosen neighbours.
+        att: the encoder's attention for these agents; valid (B, T, N, K) their chosen neighbours.
         """
-        z = self.nets["encoder"].homogeneous(x, rel, valid).argmax(-1).movedim(0, -1)  # (B, T, N, A)
-        z = torch.where(valid.any(-1, keepdim=True), z, z_replayed.unsqueeze(-1))  # nobody: one category
-        seen = torch.zeros(*z_replayed.shape, self.z, dtype=torch.bool)
-        seen.scatter_(-1, z, True)
-        return seen.scatter_(-1, z_replayed.unsqueeze(-1), True)
+        z = self.nets["encoder"].homogeneous(att).max(-1).indices.movedim(0, -1)  # (B, T, N, A)
+        z = torch.where(valid.any(-1, keepdim=True), z, z_replayed.unsqueeze(-1))
+        return torch.cat([z, z_replayed.unsqueeze(-1)], -1)
 
     def allowed(self) -> torch.Tensor:
         """(Z,) bool: the categories the encoder has recently emitted (all before the first update)."""
@@ -156,22 +154,26 @@ class AVGMLearner(Learner):
         idx, valid, m = select_neighbours(batch.visible, batch.relative, c.max_neighbours, c.neighbours,
                                           self.generator)
         team = m > 0  # (B, T+1, N): M_i > 0 selects Q_coll (Eq. 7)
+        encoder = self.nets["encoder"]
+        # the attention does not depend on actions: one pass serves the replayed, next and
+        # homogeneous actions below
+        att = self.attend(x, idx, valid, batch.relative)
 
         # encoder + predictive reward model (Eq. 12), masked over padding
-        rel_t, act_t = gather_neighbours(idx[:, :-1], batch.relative[:, :-1], a)  # (B, T, N, K, ...)
-        logits = self.nets["encoder"](x[:, :-1], rel_t, act_t, valid[:, :-1])
-        z_st, _ = straight_through(logits, self.generator if c.sample_z else None)  # (B, T, N, Z)
+        logits = encoder.logits(att[:, :-1], neighbour_actions(idx[:, :-1], a))  # (B, T, N, Z)
+        z_st, _ = straight_through(logits, self.generator if c.sample_z else None)
         z_idx = logits.detach().argmax(-1)  # (B, T, N): the category the critic sees
         p_r = self.nets["reward_model"](x[:, :-1], z_st, a)  # (B, T, N)
         enc_loss = self.masked_mean((p_r.sum(-1) - batch.reward) ** 2, mask)
 
         # critic: Q_c -> QMIX -> TD (Eq. 6, 7); z enters without gradient
-        feat, _ = self.nets["critic"].features(x)  # (B, T+1, N, F)
-        alone_t = self.nets["critic"].out(feat[:, :-1])  # (B, T, N, A)
-        with torch.no_grad():  # every category at once, for the z* search (Eq. 10)
-            coll_t = self.nets["coll_head"](feat[:, :-1]).unflatten(-1, (self.z, self.n_actions))
+        feat, _ = self.nets["critic"].features(x[:, :-1])  # (B, T, N, F)
+        alone_t = self.nets["critic"].out(feat)  # (B, T, N, A)
+        # every category at once: the TD term reads the replayed (z, a), the z* search (Eq. 10) all
+        coll_t = self.nets["coll_head"](feat).unflatten(-1, (self.z, self.n_actions))  # (B, T, N, Z, A)
         q_alone = self.gather(alone_t, a)
-        q_c = torch.where(team[:, :-1], self.coll_at(feat[:, :-1], z_idx, a), q_alone)
+        q_c = torch.where(team[:, :-1], self.gather(self.at_z(coll_t, z_idx), a), q_alone)
+        coll_t = coll_t.detach()
         q_tot = self.nets["mixer"](q_c, batch.state[:, :-1])
         qp_all, _ = self.nets["policy"](x)  # (B, T+1, N, A)
         with torch.no_grad():
@@ -180,30 +182,32 @@ class AVGMLearner(Learner):
                 a_next = torch.cat([a[:, 1:], greedy_next[:, -1:]], 1)
             else:
                 a_next = greedy_next
-            z_next = self.encode(x[:, 1:], idx[:, 1:], valid[:, 1:], batch.relative[:, 1:], a_next).argmax(-1)
-            tcoll, talone, _ = self.critic_values("target_", x)
-            t_alone_max = talone[:, 1:].max(-1).values  # (B, T, N)
-            next_c = torch.where(team[:, 1:], self.at_z(tcoll[:, 1:], z_next).max(-1).values, t_alone_max)
+            z_next = encoder.logits(att[:, 1:].detach(), neighbour_actions(idx[:, 1:], a_next)).argmax(-1)
+            t_coll, t_alone, _ = self.critic_values("target_", x)  # whole sequence: a GRU needs it
+            t_alone_max = t_alone[:, 1:].amax(-1)  # (B, T, N)
+            t_coll_max = self.at_z(t_coll[:, 1:], z_next).amax(-1)
+            next_c = torch.where(team[:, 1:], t_coll_max, t_alone_max)
             y = self.td_target(batch, self.nets["target_mixer"](next_c, batch.state[:, 1:]))
             y_alone = self.td_target(batch, t_alone_max)
         td_loss = self.masked_mean((q_tot - y) ** 2, mask)
-        alone_loss = self.masked_mean((q_alone - y_alone) ** 2, mask)
-        critic_loss = td_loss + alone_loss if c.alone_td else td_loss
+        alone_rows = mask.unsqueeze(-1) * (team[:, :-1] if c.alone_td == "team" else 1.0)
+        alone_loss = self.masked_mean((q_alone - y_alone) ** 2, alone_rows)
+        critic_loss = td_loss + alone_loss if c.alone_td != "off" else td_loss
 
         # policy (Eq. 9-11): targets from the current critic, no gradient into it
         with torch.no_grad():
-            coll_d, alone_d = coll_t.detach(), alone_t.detach()
+            alone_d = alone_t.detach()
             lazy = alone_d.argmax(-1)  # a_l (Eq. 9)
             if c.credit == "actual":
-                phi = marginal(self.at_z(coll_d, z_idx), lazy)
+                phi = marginal(self.at_z(coll_t, z_idx), lazy)
             else:
                 if c.z_search == "observed":
-                    allowed = self.observed_categories(x[:, :-1], rel_t, valid[:, :-1], z_idx)
+                    cand = self.observed_categories(att[:, :-1].detach(), valid[:, :-1], z_idx)
+                    phi, z_star = greedy_marginal(coll_t, lazy, candidates=cand)
                 else:
-                    allowed = self.allowed()
-                phi, z_star = greedy_marginal(coll_d, lazy, allowed)
+                    phi, z_star = greedy_marginal(coll_t, lazy, self.allowed())
                 if c.credit == "none":
-                    phi = self.at_z(coll_d, z_star)
+                    phi = self.at_z(coll_t, z_star)
             target_p = torch.where(team[:, :-1].unsqueeze(-1), phi, alone_d)  # (B, T, N, A)
         qp = qp_all[:, :-1]
         if c.policy_actions == "taken":
@@ -212,9 +216,7 @@ class AVGMLearner(Learner):
             p_err = ((qp - target_p) ** 2).mean(-1)
         policy_loss = self.masked_mean(p_err, mask)
 
-        norm = self.step("critic", critic_loss)
-        self.step("policy", policy_loss)
-        self.step("encoder", enc_loss)
+        norm = self.step_all({"critic": critic_loss, "policy": policy_loss, "encoder": enc_loss})["critic"]
         self.track_usage(z_idx, team[:, :-1], mask)
         coop = self.info.coop_action
         return {

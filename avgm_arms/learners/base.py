@@ -68,10 +68,11 @@ class Learner:
     def add_optimiser(self, name: str, *nets: str) -> None:
         params = [p for n in nets for p in self.nets[n].parameters()]
         t = self.tcfg
+        # foreach: one kernel per step for all parameters instead of one per tensor
         if t.optimizer == "rmsprop":
-            opt = torch.optim.RMSprop(params, lr=t.lr, alpha=t.rmsprop_alpha, eps=t.optim_eps)
+            opt = torch.optim.RMSprop(params, lr=t.lr, alpha=t.rmsprop_alpha, eps=t.optim_eps, foreach=True)
         else:
-            opt = torch.optim.Adam(params, lr=t.lr, eps=t.optim_eps)
+            opt = torch.optim.Adam(params, lr=t.lr, eps=t.optim_eps, foreach=True)
         self.optimisers[name], self.params[name] = opt, params
 
     # -- acting -------------------------------------------------------------------------------------
@@ -136,12 +137,24 @@ class Learner:
 
     def step(self, name: str, loss: torch.Tensor) -> float:
         """One optimiser step on ``loss`` with gradient-norm clipping; returns the pre-clip norm."""
-        opt = self.optimisers[name]
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        norm = nn.utils.clip_grad_norm_(self.params[name], self.tcfg.grad_norm_clip)
-        opt.step()
-        return float(norm)
+        return self.step_all({name: loss})[name]
+
+    def step_all(self, losses: dict[str, torch.Tensor]) -> dict[str, float]:
+        """One step of each named optimiser on its loss, from a single backward pass.
+
+        The losses must touch disjoint parameter sets (each optimiser's), so backpropagating their
+        sum gives every parameter exactly its own loss's gradient; each group is clipped on its own.
+        Returns the pre-clip gradient norm of each group.
+        """
+        for name in losses:
+            self.optimisers[name].zero_grad(set_to_none=True)
+        sum(losses.values()).backward()
+        norms = {}
+        for name in losses:
+            norms[name] = float(nn.utils.clip_grad_norm_(self.params[name], self.tcfg.grad_norm_clip,
+                                                         foreach=True))
+            self.optimisers[name].step()
+        return norms
 
     @staticmethod
     def gather(q: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:

@@ -5,6 +5,8 @@ and the greedy marginal contribution (paper Eqs. 10 and 12).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import torch
 from torch import nn
 from torch.nn import functional as F
@@ -40,19 +42,47 @@ def select_neighbours(visible: torch.Tensor, relative: torch.Tensor, k: int, mod
     else:
         raise ValueError(f"unknown neighbours mode '{mode}'; valid: {', '.join(NEIGHBOURS)}")
     kk = max(1, min(k, n - 1))
-    dist = relative.norm(dim=-1).masked_fill(~cand, float("inf"))
-    idx = dist.topk(kk, dim=-1, largest=False).indices  # (..., N, K), nearest first
+    if kk == n - 1 and n > 1:  # everyone else fits: no distances, no sort (attention is order-free)
+        idx = torch.arange(n, device=visible.device).expand(n, n)[others].view(n, n - 1)
+        idx = idx.expand(*visible.shape[:-1], n - 1)
+    else:
+        dist = relative.norm(dim=-1).masked_fill(~cand, float("inf"))
+        idx = dist.topk(kk, dim=-1, largest=False).indices  # (..., N, K), nearest first
     valid = cand.gather(-1, idx)
     return idx, valid, m
 
 
 def gather_neighbours(idx: torch.Tensor, relative: torch.Tensor, actions: torch.Tensor):
     """idx (..., N, K); relative (..., N, N, D); actions (..., N) -> rel (..., N, K, D), act (..., N, K)."""
-    rel = relative.gather(-2, idx.unsqueeze(-1).expand(*idx.shape, relative.shape[-1]))
-    lead = idx.shape[:-2]
-    n, k = idx.shape[-2:]
-    act = actions.unsqueeze(-2).expand(*lead, n, actions.shape[-1]).gather(-1, idx)
-    return rel, act
+    return neighbour_relative(idx, relative), neighbour_actions(idx, actions)
+
+
+def neighbour_relative(idx: torch.Tensor, relative: torch.Tensor) -> torch.Tensor:
+    """idx (..., N, K); relative (..., N, N, D) -> the neighbours' relative features (..., N, K, D)."""
+    return relative.gather(-2, idx.unsqueeze(-1).expand(*idx.shape, relative.shape[-1]))
+
+
+def neighbour_actions(idx: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+    """idx (..., N, K); actions (..., N) long -> the neighbours' actions (..., N, K)."""
+    n = idx.shape[-2]
+    return actions.unsqueeze(-2).expand(*idx.shape[:-2], n, actions.shape[-1]).gather(-1, idx)
+
+
+@dataclass(frozen=True)
+class Attended:
+    """The action-independent part of the encoder for a batch of agents: attention weights
+    ``w`` (..., N, K) (zero on invalid slots) and ``base`` (..., N, hidden), the first output layer's
+    pre-activation from the attended relative features. The logits of any set of neighbour actions
+    follow from these cheaply (:meth:`ActionEncoder.logits`)."""
+
+    w: torch.Tensor
+    base: torch.Tensor
+
+    def __getitem__(self, key) -> "Attended":  # slice both, e.g. att[:, 1:] for the next steps
+        return Attended(self.w[key], self.base[key])
+
+    def detach(self) -> "Attended":
+        return Attended(self.w.detach(), self.base.detach())
 
 
 class ActionEncoder(nn.Module):
@@ -63,9 +93,13 @@ class ActionEncoder(nn.Module):
     features [rel_j, |rel_j|], so the weights depend on "the information of o_i" and where the others
     are, not on their actions. The attended values embed the actions, e_j = W_r rel_j + W_a a_j + b,
     and since the weights sum to one the context is computed from the weighted means
-    ctx = W_r (sum_j w_j rel_j) + W_a (sum_j w_j a_j) + b, without (..., K, E) temporaries. An
-    agent with no valid neighbour attends to one all-zero neighbour (ctx = b). :meth:`homogeneous`
-    gives the categories for "every neighbour takes action b", for all b, from one attention pass.
+    ctx = W_r (sum_j w_j rel_j) + W_a (sum_j w_j a_j) + b. An agent with no valid neighbour attends
+    to one all-zero neighbour (ctx = b).
+
+    Because the weights do not depend on the actions, :meth:`attend` runs once per batch and
+    :meth:`logits` turns it into categories for the replayed actions, for the next step's greedy
+    actions, and (:meth:`homogeneous`) for "every neighbour takes action b", for all b. The small
+    K and D dimensions are reduced with elementwise products, not batched matmuls of tiny matrices.
     """
 
     def __init__(self, obs_dim: int, rel_dim: int, n_actions: int, z_dim: int = 32, embed: int = 32,
@@ -78,9 +112,8 @@ class ActionEncoder(nn.Module):
         self.embed_act = nn.Linear(n_actions, embed, bias=False)
         self.out = MLP([embed, hidden, z_dim])
 
-    def attention(self, obs, rel, valid):
-        """Weights (..., N, K) over the valid neighbours (slot 0 when there are none), the weighted
-        mean of their relative features (..., N, D) and ``any`` (..., N, 1)."""
+    def attend(self, obs, rel, valid) -> Attended:
+        """obs (..., N, O); rel (..., N, K, D); valid (..., N, K) bool."""
         any_valid = valid.any(-1, keepdim=True)
         first = torch.zeros_like(valid)
         first[..., 0] = True
@@ -90,31 +123,34 @@ class ActionEncoder(nn.Module):
         # score_j = q . (W_k [rel_j, |rel_j|] + b_k), computed in the small relative-feature space
         feats = torch.cat([rel, rel.norm(dim=-1, keepdim=True)], -1)  # (..., N, K, D+1)
         q_k = q @ self.key.weight  # (..., N, D+1)
-        score = (feats @ q_k.unsqueeze(-1)).squeeze(-1) + (q @ self.key.bias).unsqueeze(-1)
+        score = (feats * q_k.unsqueeze(-2)).sum(-1) + (q @ self.key.bias).unsqueeze(-1)
         w = torch.softmax((score * self.scale).masked_fill(~slots, float("-inf")), -1)
-        rel_bar = (w.unsqueeze(-2) @ rel).squeeze(-2)
-        return w, rel_bar, any_valid
+        rel_bar = (w.unsqueeze(-1) * rel).sum(-2)  # (..., N, D)
+        return Attended(w * valid, self.out[0](self.embed_rel(rel_bar)))
+
+    def per_action(self) -> torch.Tensor:
+        """(A, hidden): the first output layer's response to one neighbour action, W_1 W_a e_b."""
+        return self.embed_act.weight.T @ self.out[0].weight.T
+
+    def logits(self, att: Attended, act) -> torch.Tensor:
+        """Logits (..., N, Z) for the neighbours' actions act (..., N, K) long."""
+        one_hot = F.one_hot(act, self.n_actions).to(att.w.dtype)
+        act_bar = (att.w.unsqueeze(-1) * one_hot).sum(-2)  # (..., N, A), weighted action histogram
+        return self.out[2](torch.relu_(att.base + act_bar @ self.per_action()))
 
     def forward(self, obs, rel, act, valid):
         """obs (..., N, O); rel (..., N, K, D); act (..., N, K) long; valid (..., N, K) bool
         -> logits (..., N, Z)."""
-        w, rel_bar, _ = self.attention(obs, rel, valid)
-        one_hot = F.one_hot(act, self.n_actions).to(rel.dtype) * valid.unsqueeze(-1)
-        act_bar = (w.unsqueeze(-2) @ one_hot).squeeze(-2)  # (..., N, A), weighted action histogram
-        return self.out(self.embed_rel(rel_bar) + self.embed_act(act_bar))
+        return self.logits(self.attend(obs, rel, valid), act)
 
-    def homogeneous(self, obs, rel, valid):
-        """Logits (A, ..., N, Z) when every neighbour takes action b, for each of the A actions.
+    def homogeneous(self, att: Attended) -> torch.Tensor:
+        """Logits (A, ..., N, Z) (a view) when every neighbour takes action b, for each of the A actions.
 
         Rows without a valid neighbour get the logits of a neighbour taking b at the agent's own
         position; callers ignore them (their category does not depend on anyone's action).
         """
-        _, rel_bar, _ = self.attention(obs, rel, valid)
-        first = self.out[0]
-        base = first(self.embed_rel(rel_bar))  # (..., N, hidden)
-        per_action = self.embed_act.weight.T @ first.weight.T  # (A, hidden): W_1 W_a e_b
-        shape = (self.n_actions,) + (1,) * (base.dim() - 1) + (per_action.shape[-1],)
-        return self.out[2](torch.relu_(base + per_action.view(shape)))
+        base = att.base.unsqueeze(-2)  # (..., N, 1, hidden)
+        return self.out[2](torch.relu_(base + self.per_action())).movedim(-2, 0)
 
 
 def straight_through(logits: torch.Tensor, generator: torch.Generator | None = None):
@@ -146,21 +182,28 @@ class RewardModel(nn.Module):
         return self.net(torch.cat([obs, z, a], -1)).squeeze(-1)
 
 
-def greedy_marginal(q_coll: torch.Tensor, lazy: torch.Tensor, allowed: torch.Tensor | None = None):
+def greedy_marginal(q_coll: torch.Tensor, lazy: torch.Tensor, allowed: torch.Tensor | None = None,
+                    candidates: torch.Tensor | None = None):
     """Greedy marginal contribution (Eq. 10), one batched evaluation over all Z categories.
 
     q_coll: (..., Z, A) Q_coll(tau, z, a) for every category and action.
     lazy: (...) long, the lazy action a_l = argmax_a Q_alone(tau, a) (Eq. 9).
-    allowed: (Z,) or (..., Z) bool, categories the encoder emits (searching never-emitted ones
-    would pick optimistic values of untrained inputs); None allows all.
+    The search may be restricted (searching never-emitted categories would pick optimistic values
+    of untrained inputs) by ``allowed``, (Z,) or (..., Z) bool, or by ``candidates``, (..., C)
+    long category indices per row (repeats are harmless); neither allows all.
 
     (z*, a*) = argmax_{z, a} Q_coll; phi*(a) = Q_coll(z*, a) - Q_coll(z*, a_l).
     Returns ``phi`` (..., A) and ``z_star`` (...).
     """
-    z, a = q_coll.shape[-2:]
-    scores = q_coll if allowed is None else q_coll.masked_fill(~allowed.unsqueeze(-1), float("-inf"))
-    z_star = scores.flatten(-2).argmax(-1) // a
-    q_z = q_coll.gather(-2, z_star[..., None, None].expand(*z_star.shape, 1, a)).squeeze(-2)
+    best = q_coll.amax(-1)  # (..., Z): max_a Q_coll(z, a), so the search runs over Z only
+    if candidates is not None:
+        pick = best.gather(-1, candidates).argmax(-1, keepdim=True)
+        z_star = candidates.gather(-1, pick).squeeze(-1)
+    else:
+        if allowed is not None:
+            best = best.masked_fill(~allowed, float("-inf"))
+        z_star = best.argmax(-1)
+    q_z = q_coll.gather(-2, z_star[..., None, None].expand(*z_star.shape, 1, q_coll.shape[-1])).squeeze(-2)
     return marginal(q_z, lazy), z_star
 
 
