@@ -7,3 +7,26 @@ env:
   penalty: 0.3
   target_height: 0.10
   max_steps: 25
+
+# Training (avgm-arms train configs/colift_3arms.yaml [algo=qmix seed=1 env.n_arms=3 ...]).
+# Every field of train / model / avgm / wqmix / qplex is documented in avgm_arms/train.py and
+# the learner files; values not given here take their defaults (the paper's appendix).
+algo: avgm
+seed: 0
+env_steps: 16000
+train:
+  n_envs: 4
+  batch_size: 32
+  buffer_size: 2000
+  updates_per_collect: 4  # updates are cheap next to the physics: about one per episode collected
+  # The task takes two macro-steps (reach, grasp_lift). At the paper's 0.99, "both wait one step"
+  # is worth 0.99 of "both lift now", a tie that AVGM's optimistic z* search breaks at random (the
+  # greedy policy then idles at the handles forever); 0.9 separates them. Every algorithm uses it.
+  gamma: 0.9
+  epsilon_anneal_steps: 8000
+  target_update_interval: 200
+  eval_interval: 2000
+  eval_episodes: 16
+  checkpoint_interval: 4000
+avgm:
+  policy_actions: all  # Eq. 11 on every action: Q_p tracks phi* for the actions it does not take
