@@ -238,3 +238,24 @@ def test_observed_categories_cover_what_the_encoder_emits():
         z = learner.encode(x, idx, valid, batch.relative[:, :-1], torch.full_like(batch.actions, b)).argmax(-1)
         expected |= torch.nn.functional.one_hot(z, 16).bool()
     assert allowed.equal(expected) and allowed.sum(-1).min() >= 1
+
+
+def test_explain_searches_z_among_the_categories_the_encoder_emits():
+    """A recording's z* comes from the same candidate set as training's: one category per
+    homogeneous partner action (2 agents: every category the encoder can emit there)."""
+    inf = info(n=2, a=4)
+    learner = AVGMLearner(inf, run_cfg(avgm={"z_dim": 16}))
+    learner.update(random_batch(inf))
+    g = torch.Generator().manual_seed(1)
+    obs = torch.randn(5, 2, inf.obs_dim, generator=g)
+    visible = ~torch.eye(2, dtype=torch.bool).expand(5, 2, 2)
+    relative = torch.randn(5, 2, 2, inf.rel_dim, generator=g)
+    z = learner.explain(obs, None, visible=visible, relative=relative)["z"]  # (5, 2)
+    x = learner.agent_inputs(obs).unsqueeze(1)
+    idx, valid, _ = select_neighbours(visible.unsqueeze(1), relative.unsqueeze(1), 4)
+    emitted = torch.stack([learner.encode(x, idx, valid, relative.unsqueeze(1), torch.full((5, 1, 2), b)).argmax(-1)[:, 0]
+                           for b in range(inf.n_actions)])  # (A, 5, 2)
+    assert (emitted == z).any(0).all()
+    # q_p is the executed policy whatever the search
+    out = learner.explain(obs, None)
+    torch.testing.assert_close(out["q_p"], learner.nets["policy"](x)[0][:, 0])

@@ -133,16 +133,30 @@ class AVGMLearner(Learner):
         return ok if ok.any() else torch.ones_like(ok)
 
     @torch.no_grad()
-    def explain(self, obs: torch.Tensor, hidden: torch.Tensor | None) -> dict[str, torch.Tensor]:
+    def explain(self, obs: torch.Tensor, hidden: torch.Tensor | None, visible: torch.Tensor | None = None,
+                relative: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
         """AVGM's credit assignment for obs (E, N, O), for recordings: ``q_p`` (E, N, A) the executed
         policy, ``phi`` (E, N, A) the greedy marginal contribution phi*(a) and ``z`` (E, N) its z*.
 
-        z* is searched over the categories the encoder has recently emitted (no neighbour actions
-        exist at execution time); nothing here draws from a random generator.
+        With the env's ``visible`` (E, N, N) and ``relative`` (E, N, N, D), z* is searched as in
+        training (``z_search=observed``): over the categories the encoder emits for this observation
+        when the neighbours all take one same action (no neighbour actions exist before acting);
+        without them, over the categories emitted recently. Nothing here draws from a random
+        generator (``half_visible`` is taken as ``visible``).
         """
+        c = self.cfg.avgm
         x = self.agent_inputs(obs).unsqueeze(1)  # (E, 1, N, I)
         coll, alone, _ = self.critic_values("", x)
-        phi, z_star = greedy_marginal(coll, alone.argmax(-1), self.allowed())
+        lazy = alone.argmax(-1)
+        if visible is None or relative is None or c.z_search == "usage":
+            phi, z_star = greedy_marginal(coll, lazy, self.allowed())
+        else:
+            vis, rel = visible.unsqueeze(1), relative.unsqueeze(1)
+            mode = "all" if c.neighbours == "all" else "visible"
+            idx, valid, _ = select_neighbours(vis, rel, c.max_neighbours, mode)
+            att = self.attend(x, idx, valid, rel)
+            alone_z = self.nets["encoder"].logits(att, torch.zeros_like(idx)).argmax(-1)  # nobody seen
+            phi, z_star = greedy_marginal(coll, lazy, candidates=self.observed_categories(att, valid, alone_z))
         q_p, _ = self.nets["policy"](x, hidden)
         return {"q_p": q_p[:, 0], "phi": phi[:, 0], "z": z_star[:, 0]}
 

@@ -104,8 +104,9 @@ class Learner:
         return actions, hidden
 
     @torch.no_grad()
-    def explain(self, obs: torch.Tensor, hidden: torch.Tensor | None) -> dict[str, torch.Tensor]:
-        """What a recording shows of this learner's decision for obs (E, N, O): ``q`` (E, N, A)."""
+    def explain(self, obs: torch.Tensor, hidden: torch.Tensor | None, **sight) -> dict[str, torch.Tensor]:
+        """What a recording shows of this learner's decision for obs (E, N, O): ``q`` (E, N, A).
+        ``sight`` (the env's ``visible`` and ``relative``) is for learners that use them (AVGM)."""
         q, _ = self.actor(self.agent_inputs(obs).unsqueeze(1), hidden)
         return {"q": q[:, 0]}
 

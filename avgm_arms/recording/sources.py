@@ -47,7 +47,13 @@ class GreedyPolicy:
         x = torch.from_numpy(np.stack([obs[a] for a in agents]))[None]  # (1, N, obs_dim)
         with torch.no_grad():
             explain = getattr(self.learner, "explain", None)
-            extras = explain(x, self.hidden) if explain else {}
+            extras = {}
+            if explain is not None:
+                sight = {}
+                if all("visible" in infos.get(a, {}) and "relative" in infos.get(a, {}) for a in agents):
+                    sight = {k: torch.from_numpy(np.stack([np.asarray(infos[a][k]) for a in agents]))[None]
+                             for k in ("visible", "relative")}
+                extras = explain(x, self.hidden, **sight)
             actions, self.hidden = self.learner.act(x, self.hidden, 0.0, None)
         return ({a: int(actions[0, i]) for i, a in enumerate(agents)},
                 {k: np.asarray(v)[0] for k, v in extras.items()})
