@@ -107,26 +107,30 @@ class ActionEncoder(nn.Module):
         super().__init__()
         self.n_actions, self.scale = n_actions, embed ** -0.5
         self.query = MLP([obs_dim, hidden, embed])
-        self.key = nn.Linear(rel_dim + 1, embed)
+        self.key = nn.Linear(rel_dim + 1, embed, bias=False)
         self.embed_rel = nn.Linear(rel_dim, embed)
         self.embed_act = nn.Linear(n_actions, embed, bias=False)
         self.out = MLP([embed, hidden, z_dim])
 
     def attend(self, obs, rel, valid) -> Attended:
         """obs (..., N, O); rel (..., N, K, D); valid (..., N, K) bool."""
-        any_valid = valid.any(-1, keepdim=True)
-        first = torch.zeros_like(valid)
-        first[..., 0] = True
-        slots = valid | (~any_valid & first)
-        rel = rel * valid.unsqueeze(-1)
-        q = self.query(obs)  # (..., N, E)
-        # score_j = q . (W_k [rel_j, |rel_j|] + b_k), computed in the small relative-feature space
-        feats = torch.cat([rel, rel.norm(dim=-1, keepdim=True)], -1)  # (..., N, K, D+1)
-        q_k = q @ self.key.weight  # (..., N, D+1)
-        score = (feats * q_k.unsqueeze(-2)).sum(-1) + (q @ self.key.bias).unsqueeze(-1)
-        w = torch.softmax((score * self.scale).masked_fill(~slots, float("-inf")), -1)
+        with torch.no_grad():  # data only (positions, visibility): nothing to differentiate
+            any_valid = valid.any(-1, keepdim=True)
+            first = torch.zeros_like(valid)
+            first[..., 0] = True
+            blocked = ~(valid | (~any_valid & first))
+            rel = rel * valid.unsqueeze(-1)
+            feats = torch.cat([rel, rel.norm(dim=-1, keepdim=True)], -1) * self.scale  # (..., N, K, D+1)
+        # score_j = q . W_k [rel_j, |rel_j|], in the small relative-feature space; a key bias would add
+        # the same q . b_k to every score of a row, which the softmax ignores, so there is none
+        q_k = self.query(obs) @ self.key.weight  # (..., N, D+1)
+        score = (feats * q_k.unsqueeze(-2)).sum(-1).masked_fill(blocked, float("-inf"))
+        w = torch.softmax(score, -1)
         rel_bar = (w.unsqueeze(-1) * rel).sum(-2)  # (..., N, D)
-        return Attended(w * valid, self.out[0](self.embed_rel(rel_bar)))
+        # out[0](embed_rel(rel_bar)) with the two linear maps composed into one (D -> hidden)
+        first, e = self.out[0], self.embed_rel
+        base = F.linear(rel_bar, first.weight @ e.weight, first.weight @ e.bias + first.bias)
+        return Attended(w * valid, base)
 
     def per_action(self) -> torch.Tensor:
         """(A, hidden): the first output layer's response to one neighbour action, W_1 W_a e_b."""
@@ -162,10 +166,25 @@ def straight_through(logits: torch.Tensor, generator: torch.Generator | None = N
     if generator is not None:
         u = torch.rand(logits.shape, generator=generator).clamp_(1e-10, 1.0 - 1e-7)
         logits = logits - torch.log(-torch.log(u))
-    soft = torch.softmax(logits, -1)
-    index = logits.argmax(-1)
-    hard = F.one_hot(index, logits.shape[-1]).to(soft.dtype)
-    return hard + soft - soft.detach(), index
+    return _StraightThrough.apply(logits)
+
+
+class _StraightThrough(torch.autograd.Function):
+    """Forward: the argmax one-hot. Backward: the softmax's vector-Jacobian product, which is the
+    gradient of ``hard + soft - soft.detach()`` without building those temporaries."""
+
+    @staticmethod
+    def forward(ctx, logits):
+        soft = torch.softmax(logits, -1)
+        index = logits.argmax(-1)
+        ctx.save_for_backward(soft)
+        ctx.mark_non_differentiable(index)
+        return F.one_hot(index, logits.shape[-1]).to(logits.dtype), index
+
+    @staticmethod
+    def backward(ctx, grad, _):
+        (soft,) = ctx.saved_tensors
+        return soft * (grad - (grad * soft).sum(-1, keepdim=True))
 
 
 class RewardModel(nn.Module):
