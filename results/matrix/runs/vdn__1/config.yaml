@@ -48,8 +48,8 @@ avgm:
   target_z: greedy
   policy_actions: taken
   z_search: observed
-  sample_z: true
-  alone_td: true
+  sample_z: false
+  alone_td: team
   z_usage_decay: 0.99
   z_min_usage: 0.001
 wqmix:
