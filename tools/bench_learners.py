@@ -21,6 +21,8 @@ import torch
 from avgm_arms.buffer import EpisodeBatch
 from avgm_arms.envs.base import EnvInfo
 from avgm_arms.learners import ALGOS
+from avgm_arms.modules import select_neighbours
+from avgm_arms.modules.avgm import neighbour_actions, straight_through
 from avgm_arms.train import resolve_config
 
 
@@ -57,6 +59,48 @@ def time_update(algo: str, n: int, b: int, t: int, repeats: int) -> float:
     return statistics.median(times) * 1e3
 
 
+def _timed(fn, repeats: int) -> float:
+    fn()
+    times = []
+    for _ in range(repeats):
+        start = time.process_time() if CPU_TIME else time.perf_counter()
+        fn()
+        times.append((time.process_time() if CPU_TIME else time.perf_counter()) - start)
+    return statistics.median(times) * 1e3
+
+
+def time_components(n: int, b: int, t: int, repeats: int) -> dict[str, float]:
+    """Forward + backward of each network an update trains, on the rows the update feeds it: what
+    the updates cost before any target, search or optimiser work (AVGM's floor against QMIX)."""
+    info = EnvInfo(n, 5, 34, 37, 3, t, tuple("abcde"), 2)
+    torch.manual_seed(0)
+    avgm = ALGOS["avgm"](info, resolve_config({"algo": "avgm", "env": {"task": "matrix"}}))
+    qmix = ALGOS["qmix"](info, resolve_config({"algo": "qmix", "env": {"task": "matrix"}}))
+    batch = make_batch(info, b)
+    x, a = avgm.agent_inputs(batch.obs), batch.actions
+    idx, valid, _ = select_neighbours(batch.visible, batch.relative, 4)
+    enc = avgm.nets["encoder"]
+    qc = torch.randn(b, t, n, requires_grad=True)
+
+    def critic():
+        feat, _ = avgm.nets["critic"].features(x[:, :-1])
+        (avgm.nets["coll_head"](feat).sum() + avgm.nets["critic"].out(feat).sum()).backward()
+
+    def encoder():
+        att = avgm.attend(x, idx, valid, batch.relative)
+        z, _ = straight_through(enc.logits(att[:, :-1], neighbour_actions(idx[:, :-1], a)))
+        avgm.nets["reward_model"](x[:, :-1], z, a).sum().backward()
+
+    parts = {
+        "qmix: agent net (T+1 steps)": lambda: qmix.nets["agent"](x)[0].sum().backward(),
+        "qmix / avgm: mixer": lambda: qmix.nets["mixer"](qc, batch.state[:, :-1]).sum().backward(),
+        "avgm: critic trunk + Q_alone + Q_coll heads": critic,
+        "avgm: policy Q_p (T+1 steps)": lambda: avgm.nets["policy"](x)[0].sum().backward(),
+        "avgm: encoder + reward model": encoder,
+    }
+    return {name: _timed(fn, repeats) for name, fn in parts.items()}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--agents", type=int, nargs="+", default=[2, 4, 8, 12])
@@ -66,6 +110,8 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=1, help="torch threads (training default: 1)")
     ap.add_argument("--out", default="results/bench_learners.md")
     ap.add_argument("--wall", action="store_true", help="wall-clock time instead of process CPU time")
+    ap.add_argument("--components", action="store_true",
+                    help="also time the forward + backward of each network on its own")
     args = ap.parse_args()
     global CPU_TIME
     CPU_TIME = not args.wall
@@ -90,6 +136,15 @@ def main() -> None:
         lines.append(f"| {a} | " + " | ".join(f"{row[n]:.1f}" for n in args.agents) + " |")
     lines.append("| **avgm / qmix** | " + " | ".join(f"{ms['avgm'][n] / ms['qmix'][n]:.2f}x" for n in args.agents) + " |")
     lines.append("| avgm ms per agent | " + " | ".join(f"{ms['avgm'][n] / n:.1f}" for n in args.agents) + " |")
+    if args.components:
+        parts = {n: time_components(n, args.batch, args.steps, args.repeats) for n in args.agents}
+        lines += ["", "Forward + backward of each network on its own (the same batch; ms):", "", head,
+                  "|" + "---|" * (len(args.agents) + 1)]
+        for name in parts[args.agents[0]]:
+            lines.append(f"| {name} | " + " | ".join(f"{parts[n][name]:.1f}" for n in args.agents) + " |")
+        floor = {n: sum(v for k, v in parts[n].items() if not k.startswith("qmix:")) for n in args.agents}
+        lines.append("| **avgm networks alone / qmix update** | "
+                     + " | ".join(f"{floor[n] / ms['qmix'][n]:.2f}x" for n in args.agents) + " |")
     text = "\n".join(lines) + "\n"
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(text)
