@@ -98,6 +98,16 @@ class AVGMLearner(Learner):
         coll = self.nets[prefix + "coll_head"](feat).unflatten(-1, (self.z, self.n_actions))
         return coll, self.nets[prefix + "critic"].out(feat), feat
 
+    def coll_at(self, feat: torch.Tensor, z: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
+        """Q_coll(tau, z, a) for one (z, a) per row: feat (..., F), z and a (...) long -> (...).
+
+        Reads only the head's rows z * A + a, so the TD gradient does not span all Z x A outputs
+        (index_select: its backward is an index_add, cheaper than the dense head's)."""
+        head = self.nets["coll_head"]
+        row = (z * self.n_actions + a).flatten()
+        w = head.weight.index_select(0, row).view(*feat.shape)
+        return (w * feat).sum(-1) + head.bias.index_select(0, row).view(z.shape)
+
     @staticmethod
     def at_z(q_coll: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
         """q_coll (..., Z, A), z (...) long -> (..., A)."""
@@ -183,11 +193,10 @@ class AVGMLearner(Learner):
         # critic: Q_c -> QMIX -> TD (Eq. 6, 7); z enters without gradient
         feat, _ = self.nets["critic"].features(x[:, :-1])  # (B, T, N, F)
         alone_t = self.nets["critic"].out(feat)  # (B, T, N, A)
-        # every category at once: the TD term reads the replayed (z, a), the z* search (Eq. 10) all
-        coll_t = self.nets["coll_head"](feat).unflatten(-1, (self.z, self.n_actions))  # (B, T, N, Z, A)
+        with torch.no_grad():  # every category at once, for the z* search (Eq. 10)
+            coll_t = self.nets["coll_head"](feat).unflatten(-1, (self.z, self.n_actions))  # (B, T, N, Z, A)
         q_alone = self.gather(alone_t, a)
-        q_c = torch.where(team[:, :-1], self.gather(self.at_z(coll_t, z_idx), a), q_alone)
-        coll_t = coll_t.detach()
+        q_c = torch.where(team[:, :-1], self.coll_at(feat, z_idx, a), q_alone)
         q_tot = self.nets["mixer"](q_c, batch.state[:, :-1])
         qp_all, _ = self.nets["policy"](x)  # (B, T+1, N, A)
         with torch.no_grad():
