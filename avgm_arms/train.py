@@ -366,7 +366,11 @@ def load_run(run_dir: str | Path) -> tuple[Any, Any]:
     path = run_dir / "checkpoint.pt"
     if not path.is_file():
         raise ConfigError(f"no checkpoint in {run_dir} (expected {path.name})")
-    learner.load_state_dict(torch.load(path, weights_only=False)["learner"])
+    try:
+        learner.load_state_dict(torch.load(path, weights_only=False)["learner"])
+    except RuntimeError as err:  # e.g. a checkpoint written by another version of the networks
+        first = str(err).strip().splitlines()[-1].strip()
+        raise ConfigError(f"{path} does not match this version's {cfg.algo} networks: {first}") from None
     return env, learner
 
 

@@ -114,3 +114,18 @@ def test_trains_on_colift(tmp_path):
                     "train.learning_starts=2", "train.eval_episodes=2", "env.max_steps=5"]
     summary = train(cfg, args, out=tmp_path / "colift")
     assert summary["env_steps"] >= 60 and 0.0 <= summary["success_rate"] <= 1.0
+
+
+def test_eval_of_a_mismatched_checkpoint_is_a_clear_error(tmp_path, capsys):
+    """A checkpoint from other networks (here: a renamed parameter) fails in one line, exit 2."""
+    import torch
+
+    train(MATRIX, QUIET + ["env_steps=200"], out=tmp_path / "run")
+    path = tmp_path / "run" / "checkpoint.pt"
+    ckpt = torch.load(path, weights_only=False)
+    nets = ckpt["learner"]["nets"]
+    nets["encoder.extra"] = nets.pop(next(k for k in nets if k.startswith("encoder.")))
+    torch.save(ckpt, path)
+    assert main(["eval", str(tmp_path / "run")]) == 2
+    err = capsys.readouterr().err
+    assert "does not match" in err and "Traceback" not in err

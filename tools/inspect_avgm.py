@@ -1,0 +1,67 @@
+"""Print an AVGM run's decision at each step of one greedy episode: what each agent sees, the
+categories its encoder emits for each partner action, Q_p, Q_alone and Q_coll at those categories.
+
+    .venv/bin/python tools/inspect_avgm.py RUN_DIR [--seed 0] [--steps 4] [--actions reach,grasp_lift]
+
+``--actions`` forces the first macro-actions of every agent (e.g. ``reach`` to look at the state
+with both arms on the handles) and lets the greedy policy act after them.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+import torch
+
+from avgm_arms.modules import select_neighbours
+from avgm_arms.train import load_run
+
+
+def fmt(values) -> str:
+    return "[" + ", ".join(f"{float(v):+.2f}" for v in values) + "]"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("run_dir")
+    ap.add_argument("--seed", type=int, default=0, help="env seed of the episode")
+    ap.add_argument("--steps", type=int, default=4)
+    ap.add_argument("--actions", default="", help="comma-separated forced first actions")
+    args = ap.parse_args()
+    env, learner = load_run(args.run_dir)
+    if not hasattr(learner, "observed_categories"):
+        raise SystemExit(f"{args.run_dir} is not an AVGM run")
+    names, agents = env.info.action_names, env.possible_agents
+    forced = [names.index(a) for a in args.actions.split(",") if a]
+    obs, infos = env.reset(seed=args.seed)
+    for t in range(args.steps):
+        o = torch.from_numpy(np.stack([obs[a] for a in agents]))[None]
+        vis = torch.from_numpy(np.stack([infos[a]["visible"] for a in agents]))[None, None]
+        rel = torch.from_numpy(np.stack([infos[a]["relative"] for a in agents]))[None, None]
+        with torch.no_grad():
+            x = learner.agent_inputs(o).unsqueeze(1)
+            coll, alone, _ = learner.critic_values("", x)
+            q_p, _ = learner.nets["policy"](x)
+            idx, valid, _ = select_neighbours(vis, rel, learner.cfg.avgm.max_neighbours)
+            emitted = learner.nets["encoder"].homogeneous(learner.attend(x, idx, valid, rel)).argmax(-1)
+        act = q_p[0, 0].argmax(-1)
+        if t < len(forced):
+            act = torch.full_like(act, forced[t])
+        print(f"step {t}: actions {[names[i] for i in act]}")
+        for i, agent in enumerate(agents):
+            sees = [agents[j] for j in np.flatnonzero(vis[0, 0, i])]
+            print(f"  {agent} sees {sees or 'nobody'}  Q_p {fmt(q_p[0, 0, i])}  Q_alone {fmt(alone[0, 0, i])}")
+            if sees:
+                cats = emitted[:, 0, 0, i].tolist()
+                print(f"    category per partner action {dict(zip(names, cats))}")
+                for z in sorted(set(cats)):
+                    print(f"    Q_coll(z={z:2d}) {fmt(coll[0, 0, i, z])}")
+        obs, rewards, term, trunc, infos = env.step({a: int(act[i]) for i, a in enumerate(agents)})
+        print(f"  team reward {rewards[agents[0]]:+.3f}")
+        if any(term.values()) or any(trunc.values()):
+            break
+
+
+if __name__ == "__main__":
+    main()
