@@ -24,7 +24,7 @@ train:
   # greedy policy then idles at the handles forever); 0.9 separates them. Every algorithm uses it.
   gamma: 0.9
   epsilon_anneal_steps: 8000
-  target_update_interval: 200
+  target_update_interval: 50  # value reaches the start state through two target copies; 200 took ~8k steps
   eval_interval: 2000
   eval_episodes: 16
   checkpoint_interval: 4000

@@ -62,13 +62,17 @@ class AVGMConfig(StrictModel):
         "team", description="independent TD loss on Q_alone (team reward) where M_i > 0, so that "
         "Q_alone is trained on every transition (the mixed TD trains it where M_i = 0); all: on every "
         "row, competing there with the mixed TD; off: the mixed TD only (the reference code)")
+    coll_td: bool = Field(
+        True, description="also an independent TD loss on Q_coll(z, a) (team reward) where M_i > 0: "
+        "it pins Q_coll to the value of a_i when the others act as z says, the scale the z* search "
+        "compares across categories (the mixed TD alone fixes it only up to the mixer); false: the paper")
     z_usage_decay: float = Field(0.99, gt=0, lt=1, description="EMA decay of category usage")
     z_min_usage: float = Field(1e-3, ge=0, description="categories used less are left out of z*")
 
 
 class AVGMLearner(Learner):
     config_key = "avgm"
-    loss_names = ("td_loss", "alone_loss", "policy_loss", "encoder_loss", "z_used", "coop_phi",
+    loss_names = ("td_loss", "alone_loss", "coll_loss", "policy_loss", "encoder_loss", "z_used", "coop_phi",
                   "grad_norm")
 
     def build(self) -> None:
@@ -196,7 +200,8 @@ class AVGMLearner(Learner):
         with torch.no_grad():  # every category at once, for the z* search (Eq. 10)
             coll_t = self.nets["coll_head"](feat).unflatten(-1, (self.z, self.n_actions))  # (B, T, N, Z, A)
         q_alone = self.gather(alone_t, a)
-        q_c = torch.where(team[:, :-1], self.coll_at(feat, z_idx, a), q_alone)
+        q_coll = self.coll_at(feat, z_idx, a)
+        q_c = torch.where(team[:, :-1], q_coll, q_alone)
         q_tot = self.nets["mixer"](q_c, batch.state[:, :-1])
         qp_all, _ = self.nets["policy"](x)  # (B, T+1, N, A)
         with torch.no_grad():
@@ -212,10 +217,15 @@ class AVGMLearner(Learner):
             next_c = torch.where(team[:, 1:], t_coll_max, t_alone_max)
             y = self.td_target(batch, self.nets["target_mixer"](next_c, batch.state[:, 1:]))
             y_alone = self.td_target(batch, t_alone_max)
+            y_coll = self.td_target(batch, next_c)  # per agent, the team reward
         td_loss = self.masked_mean((q_tot - y) ** 2, mask)
         alone_rows = mask.unsqueeze(-1) * (team[:, :-1] if c.alone_td == "team" else 1.0)
         alone_loss = self.masked_mean((q_alone - y_alone) ** 2, alone_rows)
         critic_loss = td_loss + alone_loss if c.alone_td != "off" else td_loss
+        team_rows = mask.unsqueeze(-1) * team[:, :-1]
+        coll_loss = self.masked_mean((q_coll - y_coll) ** 2, team_rows)
+        if c.coll_td:
+            critic_loss = critic_loss + coll_loss
 
         # policy (Eq. 9-11): targets from the current critic, no gradient into it
         with torch.no_grad():
@@ -245,6 +255,7 @@ class AVGMLearner(Learner):
         return {
             "td_loss": td_loss.item(),
             "alone_loss": alone_loss.item(),
+            "coll_loss": coll_loss.item(),
             "policy_loss": policy_loss.item(),
             "encoder_loss": enc_loss.item(),
             "z_used": float(self.allowed().sum()),
