@@ -82,9 +82,12 @@ def time_components(n: int, b: int, t: int, repeats: int) -> dict[str, float]:
     enc = avgm.nets["encoder"]
     qc = torch.randn(b, t, n, requires_grad=True)
 
-    def critic():
+    def critic():  # as the update: all Z x A values without gradient, the TD's (z, a) rows with it
         feat, _ = avgm.nets["critic"].features(x[:, :-1])
-        (avgm.nets["coll_head"](feat).sum() + avgm.nets["critic"].out(feat).sum()).backward()
+        with torch.no_grad():
+            avgm.nets["coll_head"](feat)
+        q_coll = avgm.coll_at(feat, torch.zeros_like(a), a)
+        (q_coll.sum() + avgm.nets["critic"].out(feat).sum()).backward()
 
     def encoder():
         att = avgm.attend(x, idx, valid, batch.relative)
