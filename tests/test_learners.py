@@ -9,7 +9,7 @@ from avgm_arms.buffer import EpisodeBatch
 from avgm_arms.envs.base import EnvInfo
 from avgm_arms.learners import ALGOS, AVGMLearner
 from avgm_arms.modules import ActionEncoder, greedy_marginal, select_neighbours
-from avgm_arms.modules.avgm import gather_neighbours, straight_through
+from avgm_arms.modules.avgm import neighbour_actions, neighbour_relative, straight_through
 from avgm_arms.modules.mixers import QMixer, QPLEXMixer, VDNMixer
 from avgm_arms.train import resolve_config
 
@@ -176,7 +176,7 @@ def test_encoder_with_varying_visible_agents(n):
     chosen = dist.gather(-1, idx)[1]
     assert (chosen.max(-1).values <= dist[1].sort(-1).values[..., kk - 1] + 1e-6).all()
     actions = torch.randint(a, (b, t, n))
-    rel, act = gather_neighbours(idx, relative, actions)
+    rel, act = neighbour_relative(idx, relative), neighbour_actions(idx, actions)
     assert rel.shape == (b, t, n, kk, d) and act.shape == (b, t, n, kk)
     assert act[1, 0, 0, 0] == actions[1, 0, idx[1, 0, 0, 0]]
     enc = ActionEncoder(7, d, a, z_dim=8)

@@ -49,14 +49,9 @@ def time_update(algo: str, n: int, b: int, t: int, repeats: int) -> float:
     torch.manual_seed(0)
     learner = ALGOS[algo](info, resolve_config({"algo": algo, "env": {"task": "matrix"}}))
     batch = make_batch(info, b)
-    for _ in range(3):
+    for _ in range(2):  # warm-up (with the one inside _timed: 3 updates before timing)
         learner.update(batch)
-    times = []
-    for _ in range(repeats):
-        start = time.process_time() if CPU_TIME else time.perf_counter()
-        learner.update(batch)
-        times.append((time.process_time() if CPU_TIME else time.perf_counter()) - start)
-    return statistics.median(times) * 1e3
+    return _timed(lambda: learner.update(batch), repeats)
 
 
 def _timed(fn, repeats: int) -> float:

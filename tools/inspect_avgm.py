@@ -41,7 +41,7 @@ def main() -> None:
         rel = torch.from_numpy(np.stack([infos[a]["relative"] for a in agents]))[None, None]
         with torch.no_grad():
             x = learner.agent_inputs(o).unsqueeze(1)
-            coll, alone, _ = learner.critic_values("", x)
+            coll, alone = learner.critic_values("", x)
             q_p, _ = learner.nets["policy"](x)
             idx, valid, _ = select_neighbours(vis, rel, learner.cfg.avgm.max_neighbours)
             emitted = learner.nets["encoder"].homogeneous(learner.attend(x, idx, valid, rel)).argmax(-1)

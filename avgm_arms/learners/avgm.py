@@ -96,11 +96,10 @@ class AVGMLearner(Learner):
 
     # -- pieces -----------------------------------------------------------------------------------
     def critic_values(self, prefix: str, x: torch.Tensor):
-        """x (B, T, N, I) -> Q_coll (B, T, N, Z, A), Q_alone (B, T, N, A), trunk features (B, T, N, F);
-        prefix "" or "target_"."""
+        """x (B, T, N, I) -> Q_coll (B, T, N, Z, A), Q_alone (B, T, N, A); prefix "" or "target_"."""
         feat, _ = self.nets[prefix + "critic"].features(x)
         coll = self.nets[prefix + "coll_head"](feat).unflatten(-1, (self.z, self.n_actions))
-        return coll, self.nets[prefix + "critic"].out(feat), feat
+        return coll, self.nets[prefix + "critic"].out(feat)
 
     def coll_at(self, feat: torch.Tensor, z: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
         """Q_coll(tau, z, a) for one (z, a) per row: feat (..., F), z and a (...) long -> (...).
@@ -160,7 +159,7 @@ class AVGMLearner(Learner):
         """
         c = self.cfg.avgm
         x = self.agent_inputs(obs).unsqueeze(1)  # (E, 1, N, I)
-        coll, alone, _ = self.critic_values("", x)
+        coll, alone = self.critic_values("", x)
         lazy = alone.argmax(-1)
         if visible is None or relative is None or c.z_search == "usage":
             phi, z_star = greedy_marginal(coll, lazy, self.allowed())
@@ -211,7 +210,7 @@ class AVGMLearner(Learner):
             else:
                 a_next = greedy_next
             z_next = encoder.logits(att[:, 1:].detach(), neighbour_actions(idx[:, 1:], a_next)).argmax(-1)
-            t_coll, t_alone, _ = self.critic_values("target_", x)  # whole sequence: a GRU needs it
+            t_coll, t_alone = self.critic_values("target_", x)  # whole sequence: a GRU needs it
             t_alone_max = t_alone[:, 1:].amax(-1)  # (B, T, N)
             t_coll_max = self.at_z(t_coll[:, 1:], z_next).amax(-1)
             next_c = torch.where(team[:, 1:], t_coll_max, t_alone_max)
@@ -229,7 +228,7 @@ class AVGMLearner(Learner):
 
         # policy (Eq. 9-11): targets from the current critic, no gradient into it
         with torch.no_grad():
-            alone_d = alone_t.detach()
+            alone_d = alone_t.detach()  # the policy's target where M_i = 0
             lazy = alone_d.argmax(-1)  # a_l (Eq. 9)
             if c.credit == "actual":
                 phi = marginal(self.at_z(coll_t, z_idx), lazy)

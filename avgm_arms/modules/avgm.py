@@ -52,11 +52,6 @@ def select_neighbours(visible: torch.Tensor, relative: torch.Tensor, k: int, mod
     return idx, valid, m
 
 
-def gather_neighbours(idx: torch.Tensor, relative: torch.Tensor, actions: torch.Tensor):
-    """idx (..., N, K); relative (..., N, N, D); actions (..., N) -> rel (..., N, K, D), act (..., N, K)."""
-    return neighbour_relative(idx, relative), neighbour_actions(idx, actions)
-
-
 def neighbour_relative(idx: torch.Tensor, relative: torch.Tensor) -> torch.Tensor:
     """idx (..., N, K); relative (..., N, N, D) -> the neighbours' relative features (..., N, K, D)."""
     return relative.gather(-2, idx.unsqueeze(-1).expand(*idx.shape, relative.shape[-1]))
