@@ -196,6 +196,36 @@ def test_encoder_with_varying_visible_agents(n):
     assert (valid_half <= valid).all() and m_half.equal(m)
 
 
+def test_encoder_matches_the_attention_written_out():
+    """The encoder's shortcuts (composed linear maps, weighted histograms instead of one-hots, the
+    homogeneous pass, the straight-through Function) compute the plain attention of its docstring."""
+    torch.manual_seed(0)
+    b, n, k, d, a, z = 3, 4, 3, 3, 5, 8
+    enc = ActionEncoder(7, d, a, z_dim=z, embed=6, hidden=10)
+    obs, rel = torch.randn(b, n, 7), torch.randn(b, n, k, d)
+    valid = torch.rand(b, n, k) < 0.6
+    valid[0, 0] = False  # an agent that sees nobody
+    act = torch.randint(a, (b, n, k))
+    rel_m = rel * valid.unsqueeze(-1)
+    keys = enc.key(torch.cat([rel_m, rel_m.norm(dim=-1, keepdim=True)], -1))  # (b, n, k, embed)
+    score = (enc.query(obs).unsqueeze(-2) * keys).sum(-1) * enc.scale
+    blocked = ~valid
+    blocked[..., 0] &= valid.any(-1)  # an agent that sees nobody attends to one all-zero neighbour
+    w = torch.softmax(score.masked_fill(blocked, float("-inf")), -1)
+    values = enc.embed_rel(rel_m) + enc.embed_act(torch.nn.functional.one_hot(act, a).float()) * valid.unsqueeze(-1)
+    expected = enc.out((w.unsqueeze(-1) * values).sum(-2))
+    torch.testing.assert_close(enc(obs, rel, act, valid), expected)
+    att = enc.attend(obs, rel, valid)
+    for action in range(a):  # homogeneous: every neighbour takes one action
+        same = enc.logits(att, torch.full_like(act, action))
+        torch.testing.assert_close(enc.homogeneous(att)[..., action, :][valid.any(-1)], same[valid.any(-1)])
+    logits = torch.randn(6, z, requires_grad=True)
+    weights = torch.randn(z)
+    (grad_st,) = torch.autograd.grad((straight_through(logits)[0] * weights).sum(), logits)
+    (grad_soft,) = torch.autograd.grad((torch.softmax(logits, -1) * weights).sum(), logits)
+    torch.testing.assert_close(grad_st, grad_soft)
+
+
 def test_avgm_uses_q_alone_without_neighbours():
     """Eq. 7: with nobody visible the TD prediction is Q_alone; Q_coll gets no gradient."""
     inf = info(n=2)

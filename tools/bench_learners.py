@@ -1,11 +1,15 @@
 """Learner update speed: time of one update of every algorithm on the same batch, for several N.
 
     .venv/bin/python tools/bench_learners.py [--agents 2 4 8 12] [--batch 32] [--steps 25] [--repeats 10]
+        [--rnn] [--components] [--flops]
 
 Writes ``results/bench_learners.md`` (a table of milliseconds per update, and AVGM / QMIX), timed
 as process CPU time by default (one torch thread), so other jobs on the machine do not distort it. The
 batch mimics co-lift: observation 34, state 37, relative features 3, 5 actions, every agent
-visible to every other (the AVGM encoder attends to its K = 4 nearest).
+visible to every other (the AVGM encoder attends to its K = 4 nearest). ``--rnn`` gives every
+learner GRU agent networks (the paper's baselines' body) instead of MLPs. ``--flops`` counts the
+matrix-multiply FLOPs of one update (forward and backward, torch's FlopCounterMode): machine-independent,
+the arithmetic each algorithm must do whatever its overheads.
 """
 
 from __future__ import annotations
@@ -17,6 +21,7 @@ import time
 from pathlib import Path
 
 import torch
+from torch.utils.flop_counter import FlopCounterMode
 
 from avgm_arms.buffer import EpisodeBatch
 from avgm_arms.envs.base import EnvInfo
@@ -44,33 +49,58 @@ def make_batch(info: EnvInfo, b: int, seed: int = 0) -> EpisodeBatch:
     )
 
 
-def time_update(algo: str, n: int, b: int, t: int, repeats: int) -> float:
-    info = EnvInfo(n, 5, 34, 37, 3, t, tuple("abcde"), 2)
+RNN = False  # GRU agent networks for every learner (--rnn)
+
+
+def make_learner(algo: str, info: EnvInfo):
     torch.manual_seed(0)
-    learner = ALGOS[algo](info, resolve_config({"algo": algo, "env": {"task": "matrix"}}))
+    return ALGOS[algo](info, resolve_config({"algo": algo, "env": {"task": "matrix"}, "model": {"rnn": RNN}}))
+
+
+def time_updates(n: int, b: int, t: int, repeats: int) -> dict[str, float]:
+    """Median milliseconds per update of every algorithm for N = n agents, on one batch.
+
+    The algorithms take turns, one update each per round, so that a slow spell of the machine
+    falls on all of them alike and the ratios stay meaningful."""
+    info = EnvInfo(n, 5, 34, 37, 3, t, tuple("abcde"), 2)
     batch = make_batch(info, b)
-    for _ in range(2):  # warm-up (with the one inside _timed: 3 updates before timing)
+    learners = {a: make_learner(a, info) for a in ALGOS}
+    for learner in learners.values():
+        for _ in range(3):  # warm-up
+            learner.update(batch)
+    times: dict[str, list[float]] = {a: [] for a in ALGOS}
+    for _ in range(repeats):
+        for a, learner in learners.items():
+            times[a].append(_once(lambda: learner.update(batch)))
+    return {a: statistics.median(v) * 1e3 for a, v in times.items()}
+
+
+def count_flops(algo: str, n: int, b: int, t: int) -> float:
+    """GFLOP of the matrix multiplies in one update (forward and backward)."""
+    info = EnvInfo(n, 5, 34, 37, 3, t, tuple("abcde"), 2)
+    learner, batch = make_learner(algo, info), make_batch(info, b)
+    learner.update(batch)
+    with FlopCounterMode(display=False) as counter:
         learner.update(batch)
-    return _timed(lambda: learner.update(batch), repeats)
+    return counter.get_total_flops() / 1e9
+
+
+def _once(fn) -> float:
+    start = time.process_time() if CPU_TIME else time.perf_counter()
+    fn()
+    return (time.process_time() if CPU_TIME else time.perf_counter()) - start
 
 
 def _timed(fn, repeats: int) -> float:
     fn()
-    times = []
-    for _ in range(repeats):
-        start = time.process_time() if CPU_TIME else time.perf_counter()
-        fn()
-        times.append((time.process_time() if CPU_TIME else time.perf_counter()) - start)
-    return statistics.median(times) * 1e3
+    return statistics.median(_once(fn) for _ in range(repeats)) * 1e3
 
 
 def time_components(n: int, b: int, t: int, repeats: int) -> dict[str, float]:
     """Forward + backward of each network an update trains, on the rows the update feeds it: what
     the updates cost before any target, search or optimiser work (AVGM's floor against QMIX)."""
     info = EnvInfo(n, 5, 34, 37, 3, t, tuple("abcde"), 2)
-    torch.manual_seed(0)
-    avgm = ALGOS["avgm"](info, resolve_config({"algo": "avgm", "env": {"task": "matrix"}}))
-    qmix = ALGOS["qmix"](info, resolve_config({"algo": "qmix", "env": {"task": "matrix"}}))
+    avgm, qmix = make_learner("avgm", info), make_learner("qmix", info)
     batch = make_batch(info, b)
     x, a = avgm.agent_inputs(batch.obs), batch.actions
     idx, valid, _ = select_neighbours(batch.visible, batch.relative, 4)
@@ -110,22 +140,26 @@ def main() -> None:
     ap.add_argument("--wall", action="store_true", help="wall-clock time instead of process CPU time")
     ap.add_argument("--components", action="store_true",
                     help="also time the forward + backward of each network on its own")
+    ap.add_argument("--flops", action="store_true", help="also count AVGM's and QMIX's matmul FLOPs per update")
+    ap.add_argument("--rnn", action="store_true", help="GRU agent networks for every learner")
     args = ap.parse_args()
-    global CPU_TIME
-    CPU_TIME = not args.wall
+    global CPU_TIME, RNN
+    CPU_TIME, RNN = not args.wall, args.rnn
     torch.set_num_threads(args.threads)
-    ms = {a: {n: time_update(a, n, args.batch, args.steps, args.repeats) for n in args.agents} for a in ALGOS}
+    by_n = {n: time_updates(n, args.batch, args.steps, args.repeats) for n in args.agents}
+    ms = {a: {n: by_n[n][a] for n in args.agents} for a in ALGOS}
     head = "| algorithm | " + " | ".join(f"N={n}" for n in args.agents) + " |"
     lines = [
         f"# Learner update speed ({time.strftime('%Y-%m-%d')})",
         "",
-        f"Median {'wall-clock' if args.wall else 'process CPU'} milliseconds per update over {args.repeats} updates (after 3 warm-up updates) on one batch of "
-        f"{args.batch} episodes x {args.steps} steps; observation 34, state 37, 5 actions, MLP agents "
+        f"Median {'wall-clock' if args.wall else 'process CPU'} milliseconds per update over {args.repeats} updates (after 3 warm-up updates; the algorithms take turns) on one batch of "
+        f"{args.batch} episodes x {args.steps} steps; observation 34, state 37, 5 actions, {'GRU' if args.rnn else 'MLP'} agents "
         f"(hidden 64), torch {torch.__version__}, {args.threads} thread(s), {platform.processor() or platform.machine()}, "
         f"{torch.get_num_threads()} torch thread(s).",
         "",
         f"Command: `.venv/bin/python tools/bench_learners.py --agents {' '.join(map(str, args.agents))} "
-        f"--batch {args.batch} --steps {args.steps} --repeats {args.repeats} --threads {args.threads}{' --wall' if args.wall else ''}`",
+        f"--batch {args.batch} --steps {args.steps} --repeats {args.repeats} --threads {args.threads}"
+        + "".join(f" --{f}" for f in ("wall", "rnn", "components", "flops") if getattr(args, f)) + "`",
         "",
         head,
         "|" + "---|" * (len(args.agents) + 1),
@@ -143,6 +177,14 @@ def main() -> None:
         floor = {n: sum(v for k, v in parts[n].items() if not k.startswith("qmix:")) for n in args.agents}
         lines.append("| **avgm networks alone / qmix update** | "
                      + " | ".join(f"{floor[n] / ms['qmix'][n]:.2f}x" for n in args.agents) + " |")
+    if args.flops:
+        gf = {a: {n: count_flops(a, n, args.batch, args.steps) for n in args.agents} for a in ("avgm", "qmix")}
+        lines += ["", "Matrix-multiply GFLOP per update (forward + backward, torch's FlopCounterMode):", "", head,
+                  "|" + "---|" * (len(args.agents) + 1)]
+        for a, row in gf.items():
+            lines.append(f"| {a} | " + " | ".join(f"{row[n]:.3f}" for n in args.agents) + " |")
+        lines.append("| **avgm / qmix FLOPs** | "
+                     + " | ".join(f"{gf['avgm'][n] / gf['qmix'][n]:.2f}x" for n in args.agents) + " |")
     text = "\n".join(lines) + "\n"
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(text)

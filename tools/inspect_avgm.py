@@ -53,7 +53,7 @@ def main() -> None:
             sees = [agents[j] for j in np.flatnonzero(vis[0, 0, i])]
             print(f"  {agent} sees {sees or 'nobody'}  Q_p {fmt(q_p[0, 0, i])}  Q_alone {fmt(alone[0, 0, i])}")
             if sees:
-                cats = emitted[:, 0, 0, i].tolist()
+                cats = emitted[0, 0, i].tolist()
                 print(f"    category per partner action {dict(zip(names, cats))}")
                 for z in sorted(set(cats)):
                     print(f"    Q_coll(z={z:2d}) {fmt(coll[0, 0, i, z])}")

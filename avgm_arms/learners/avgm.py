@@ -133,7 +133,7 @@ class AVGMLearner(Learner):
 
         att: the encoder's attention for these agents; valid (B, T, N, K) their chosen neighbours.
         """
-        z = self.nets["encoder"].homogeneous(att).max(-1).indices.movedim(0, -1)  # (B, T, N, A)
+        z = self.nets["encoder"].homogeneous(att).max(-1).indices  # (B, T, N, A)
         z = torch.where(valid.any(-1, keepdim=True), z, z_replayed.unsqueeze(-1))
         return torch.cat([z, z_replayed.unsqueeze(-1)], -1)
 
@@ -188,8 +188,9 @@ class AVGMLearner(Learner):
 
         # encoder + predictive reward model (Eq. 12), masked over padding
         logits = encoder.logits(att[:, :-1], neighbour_actions(idx[:, :-1], a))  # (B, T, N, Z)
-        z_st, _ = straight_through(logits, self.generator if c.sample_z else None)
-        z_idx = logits.detach().argmax(-1)  # (B, T, N): the category the critic sees
+        z_st, z_idx = straight_through(logits, self.generator if c.sample_z else None)
+        if c.sample_z:  # the critic sees the argmax, not the sample
+            z_idx = logits.detach().max(-1).indices  # (B, T, N)
         p_r = self.nets["reward_model"](x[:, :-1], z_st, a)  # (B, T, N)
         enc_loss = self.masked_mean((p_r.sum(-1) - batch.reward) ** 2, mask)
 
@@ -209,7 +210,7 @@ class AVGMLearner(Learner):
                 a_next = torch.cat([a[:, 1:], greedy_next[:, -1:]], 1)
             else:
                 a_next = greedy_next
-            z_next = encoder.logits(att[:, 1:].detach(), neighbour_actions(idx[:, 1:], a_next)).argmax(-1)
+            z_next = encoder.logits(att[:, 1:].detach(), neighbour_actions(idx[:, 1:], a_next)).max(-1).indices
             t_coll, t_alone = self.critic_values("target_", x)  # whole sequence: a GRU needs it
             t_alone_max = t_alone[:, 1:].amax(-1)  # (B, T, N)
             t_coll_max = self.at_z(t_coll[:, 1:], z_next).amax(-1)

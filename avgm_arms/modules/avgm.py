@@ -118,7 +118,9 @@ class ActionEncoder(nn.Module):
             feats = torch.cat([rel, rel.norm(dim=-1, keepdim=True)], -1) * self.scale  # (..., N, K, D+1)
         # score_j = q . W_k [rel_j, |rel_j|], in the small relative-feature space; a key bias would add
         # the same q . b_k to every score of a row, which the softmax ignores, so there is none
-        q_k = self.query(obs) @ self.key.weight  # (..., N, D+1)
+        # q W_k with the query's last layer composed with W_k (hidden -> D+1: no embed-sized query)
+        last, k = self.query[2], self.key.weight
+        q_k = F.linear(self.query[1](self.query[0](obs)), k.T @ last.weight, last.bias @ k)  # (..., N, D+1)
         score = (feats * q_k.unsqueeze(-2)).sum(-1).masked_fill(blocked, float("-inf"))
         w = torch.softmax(score, -1)
         rel_bar = (w.unsqueeze(-1) * rel).sum(-2)  # (..., N, D)
@@ -133,9 +135,10 @@ class ActionEncoder(nn.Module):
 
     def logits(self, att: Attended, act) -> torch.Tensor:
         """Logits (..., N, Z) for the neighbours' actions act (..., N, K) long."""
-        one_hot = F.one_hot(act, self.n_actions).to(att.w.dtype)
-        act_bar = (att.w.unsqueeze(-1) * one_hot).sum(-2)  # (..., N, A), weighted action histogram
-        return self.out[2](torch.relu_(att.base + act_bar @ self.per_action()))
+        # (..., N, A), the weighted action histogram sum_j w_j onehot(a_j), without the one-hots
+        act_bar = att.w.new_zeros(*act.shape[:-1], self.n_actions).scatter_add(-1, act, att.w)
+        h = torch.addmm(att.base.flatten(0, -2), act_bar.flatten(0, -2), self.per_action()).relu_()
+        return self.out[2](h).view(*att.base.shape[:-1], -1)
 
     def forward(self, obs, rel, act, valid):
         """obs (..., N, O); rel (..., N, K, D); act (..., N, K) long; valid (..., N, K) bool
@@ -143,13 +146,13 @@ class ActionEncoder(nn.Module):
         return self.logits(self.attend(obs, rel, valid), act)
 
     def homogeneous(self, att: Attended) -> torch.Tensor:
-        """Logits (A, ..., N, Z) (a view) when every neighbour takes action b, for each of the A actions.
+        """Logits (..., N, A, Z) when every neighbour takes action b, for each of the A actions b.
 
         Rows without a valid neighbour get the logits of a neighbour taking b at the agent's own
         position; callers ignore them (their category does not depend on anyone's action).
         """
         base = att.base.unsqueeze(-2)  # (..., N, 1, hidden)
-        return self.out[2](torch.relu_(base + self.per_action())).movedim(-2, 0)
+        return self.out[2](torch.relu_(base + self.per_action()))
 
 
 def straight_through(logits: torch.Tensor, generator: torch.Generator | None = None):
@@ -171,10 +174,11 @@ class _StraightThrough(torch.autograd.Function):
     @staticmethod
     def forward(ctx, logits):
         soft = torch.softmax(logits, -1)
-        index = logits.argmax(-1)
+        index = logits.max(-1).indices  # the first maximum, as argmax, which is slower on CPU
         ctx.save_for_backward(soft)
         ctx.mark_non_differentiable(index)
-        return F.one_hot(index, logits.shape[-1]).to(logits.dtype), index
+        hard = torch.zeros_like(logits).scatter_(-1, index.unsqueeze(-1), 1.0)
+        return hard, index
 
     @staticmethod
     def backward(ctx, grad, _):
@@ -209,15 +213,18 @@ def greedy_marginal(q_coll: torch.Tensor, lazy: torch.Tensor, allowed: torch.Ten
     (z*, a*) = argmax_{z, a} Q_coll; phi*(a) = Q_coll(z*, a) - Q_coll(z*, a_l).
     Returns ``phi`` (..., A) and ``z_star`` (...).
     """
-    best = q_coll.amax(-1)  # (..., Z): max_a Q_coll(z, a), so the search runs over Z only
-    if candidates is not None:
-        pick = best.gather(-1, candidates).argmax(-1, keepdim=True)
+    a = q_coll.shape[-1]
+    if candidates is not None:  # read only the candidates' rows of the table: (..., C, A)
+        q_cand = q_coll.gather(-2, candidates.unsqueeze(-1).expand(*candidates.shape, a))
+        pick = q_cand.amax(-1).argmax(-1, keepdim=True)  # (..., 1): max over a, then over z
         z_star = candidates.gather(-1, pick).squeeze(-1)
-    else:
-        if allowed is not None:
-            best = best.masked_fill(~allowed, float("-inf"))
-        z_star = best.argmax(-1)
-    q_z = q_coll.gather(-2, z_star[..., None, None].expand(*z_star.shape, 1, q_coll.shape[-1])).squeeze(-2)
+        q_z = q_cand.gather(-2, pick.unsqueeze(-1).expand(*pick.shape, a)).squeeze(-2)
+        return marginal(q_z, lazy), z_star
+    best = q_coll.amax(-1)  # (..., Z): max_a Q_coll(z, a), so the search runs over Z only
+    if allowed is not None:
+        best = best.masked_fill(~allowed, float("-inf"))
+    z_star = best.argmax(-1)
+    q_z = q_coll.gather(-2, z_star[..., None, None].expand(*z_star.shape, 1, a)).squeeze(-2)
     return marginal(q_z, lazy), z_star
 
 
