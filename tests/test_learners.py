@@ -226,6 +226,19 @@ def test_encoder_matches_the_attention_written_out():
     torch.testing.assert_close(grad_st, grad_soft)
 
 
+@pytest.mark.parametrize("sample_z", [False, True])
+def test_critic_sees_the_argmax_category(sample_z):
+    """The reward model trains on the straight-through one-hot (a Gumbel sample with sample_z);
+    the critic always gets the argmax."""
+    inf = info(n=2, a=4)
+    learner = AVGMLearner(inf, run_cfg(avgm={"z_dim": 16, "sample_z": sample_z}))
+    logits = torch.randn(200, 16, generator=torch.Generator().manual_seed(0)).requires_grad_()
+    z_st, z_idx = learner.categories(logits)
+    assert z_idx.equal(logits.argmax(-1))
+    sampled = z_st.detach().argmax(-1)
+    assert sampled.equal(z_idx) != sample_z  # samples differ from the argmax on some rows
+
+
 def test_avgm_uses_q_alone_without_neighbours():
     """Eq. 7: with nobody visible the TD prediction is Q_alone; Q_coll gets no gradient."""
     inf = info(n=2)

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import platform
+import random
 import statistics
 import time
 from pathlib import Path
@@ -60,8 +61,8 @@ def make_learner(algo: str, info: EnvInfo):
 def time_updates(n: int, b: int, t: int, repeats: int) -> dict[str, float]:
     """Median milliseconds per update of every algorithm for N = n agents, on one batch.
 
-    The algorithms take turns, one update each per round, so that a slow spell of the machine
-    falls on all of them alike and the ratios stay meaningful."""
+    The algorithms take turns, one update each per round in a shuffled order, so that a slow spell
+    of the machine falls on all of them alike and the ratios stay meaningful."""
     info = EnvInfo(n, 5, 34, 37, 3, t, tuple("abcde"), 2)
     batch = make_batch(info, b)
     learners = {a: make_learner(a, info) for a in ALGOS}
@@ -69,9 +70,11 @@ def time_updates(n: int, b: int, t: int, repeats: int) -> dict[str, float]:
         for _ in range(3):  # warm-up
             learner.update(batch)
     times: dict[str, list[float]] = {a: [] for a in ALGOS}
+    order, rng = list(ALGOS), random.Random(n)
     for _ in range(repeats):
-        for a, learner in learners.items():
-            times[a].append(_once(lambda: learner.update(batch)))
+        rng.shuffle(order)  # no algorithm always follows the same one (caches)
+        for a in order:
+            times[a].append(_once(lambda: learners[a].update(batch)))
     return {a: statistics.median(v) * 1e3 for a, v in times.items()}
 
 
@@ -159,7 +162,8 @@ def main() -> None:
         "",
         f"Command: `.venv/bin/python tools/bench_learners.py --agents {' '.join(map(str, args.agents))} "
         f"--batch {args.batch} --steps {args.steps} --repeats {args.repeats} --threads {args.threads}"
-        + "".join(f" --{f}" for f in ("wall", "rnn", "components", "flops") if getattr(args, f)) + "`",
+        + "".join(f" --{f}" for f in ("wall", "rnn", "components", "flops") if getattr(args, f))
+        + (f" --out {args.out}" if args.out != ap.get_default("out") else "") + "`",
         "",
         head,
         "|" + "---|" * (len(args.agents) + 1),

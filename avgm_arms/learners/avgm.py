@@ -124,6 +124,15 @@ class AVGMLearner(Learner):
         """Categories of the neighbours' actions: logits (B, T, N, Z) for agents' inputs x (B, T, N, I)."""
         return self.nets["encoder"].logits(self.attend(x, idx, valid, relative), neighbour_actions(idx, actions))
 
+    def categories(self, logits: torch.Tensor):
+        """The encoder's categories for logits (..., Z): the straight-through one-hot (..., Z) the
+        reward model trains on, and the index (...) the critic sees. With ``sample_z`` the one-hot
+        is a Gumbel sample z ~ f(u^-), but the critic still sees the argmax."""
+        z_st, z_idx = straight_through(logits, self.generator if self.cfg.avgm.sample_z else None)
+        if self.cfg.avgm.sample_z:
+            z_idx = logits.detach().max(-1).indices
+        return z_st, z_idx
+
     @torch.no_grad()
     def observed_categories(self, att: Attended, valid, z_replayed) -> torch.Tensor:
         """(B, T, N, A + 1) long: the categories the encoder emits for each agent's observation when
@@ -188,9 +197,7 @@ class AVGMLearner(Learner):
 
         # encoder + predictive reward model (Eq. 12), masked over padding
         logits = encoder.logits(att[:, :-1], neighbour_actions(idx[:, :-1], a))  # (B, T, N, Z)
-        z_st, z_idx = straight_through(logits, self.generator if c.sample_z else None)
-        if c.sample_z:  # the critic sees the argmax, not the sample
-            z_idx = logits.detach().max(-1).indices  # (B, T, N)
+        z_st, z_idx = self.categories(logits)
         p_r = self.nets["reward_model"](x[:, :-1], z_st, a)  # (B, T, N)
         enc_loss = self.masked_mean((p_r.sum(-1) - batch.reward) ** 2, mask)
 
