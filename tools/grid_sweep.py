@@ -105,9 +105,12 @@ def main(argv=None) -> int:
         codes = list(pool.map(launch, jobs))
     if args.dry_run or args.no_compare:
         return int(any(codes))
+    # named after --out (runs -> grid_lift_curves.png, runs_150k -> grid_lift_150k_curves.png), so
+    # one sweep's comparison does not overwrite another's
+    tag = "" if args.out.name == "runs" else "_" + args.out.name.removeprefix("runs_")
     compare = [sys.executable, str(ROOT / "tools/compare_runs.py"), str(args.out),
-               "--png", str(args.out.parent / "grid_lift_curves.png"),
-               "--table", str(args.out.parent / "grid_lift_table.md")]
+               "--png", str(args.out.parent / f"grid_lift{tag}_curves.png"),
+               "--table", str(args.out.parent / f"grid_lift{tag}_table.md")]
     print(shlex.join(compare), flush=True)
     return int(any(codes)) or subprocess.call(compare, cwd=ROOT)
 
