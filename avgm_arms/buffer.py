@@ -23,6 +23,7 @@ class EpisodeBatch:
     reward     float32 (B, T)          team reward r_t
     terminated float32 (B, T)          1 at a terminal step (no bootstrap; truncation is not terminal)
     mask       float32 (B, T)          1 for real steps, 0 for padding after the episode's end
+    success    float32 (B, T)          1 where the team achieved the cooperative goal (diagnostics only)
     """
 
     obs: torch.Tensor
@@ -33,6 +34,7 @@ class EpisodeBatch:
     reward: torch.Tensor
     terminated: torch.Tensor
     mask: torch.Tensor
+    success: torch.Tensor | None = None
 
 
 def field_specs(info: EnvInfo) -> dict[str, tuple[np.dtype, tuple[int, ...], int]]:
@@ -47,6 +49,7 @@ def field_specs(info: EnvInfo) -> dict[str, tuple[np.dtype, tuple[int, ...], int
         "reward": (np.float32, (), 0),
         "terminated": (np.float32, (), 0),
         "mask": (np.float32, (), 0),
+        "success": (np.float32, (), 0),
     }
 
 
@@ -76,6 +79,10 @@ class ReplayBuffer:
             self.data[k][idx] = v
         self.pos = int((self.pos + count) % self.capacity)
         self.size = min(self.size + count, self.capacity)
+
+    def success_steps(self) -> int:
+        """Steps in the buffer where the team achieved the cooperative goal (what the critic can learn R from)."""
+        return int(self.data["success"][: self.size].sum())
 
     def sample(self, batch_size: int, rng: np.random.Generator) -> EpisodeBatch:
         """``batch_size`` episodes drawn uniformly (with replacement), time axis cut to the longest."""

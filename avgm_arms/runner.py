@@ -66,7 +66,9 @@ class Runner:
                 data["terminated"][e, t] = float(done_term)
                 data["mask"][e, t] = 1.0
                 ret[e] += r.mean()
-                success[e] |= any(bool(infos[a]["success"]) for a in self.agents)
+                won = any(bool(infos[a]["success"]) for a in self.agents)
+                data["success"][e, t] = float(won)
+                success[e] |= won
                 lone[e] += sum(bool(infos[a]["lone_lift"]) for a in self.agents)
                 energy[e] += sum(float(infos[a]["energy"]) for a in self.agents)
                 steps[e] += 1

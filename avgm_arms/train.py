@@ -123,7 +123,7 @@ def eval_seeds(seed: int, count: int) -> list[int]:
 BASE_COLUMNS = (
     "env_steps", "episodes", "updates", "epsilon", "train_return", "train_success_rate",
     "train_lone_lift_rate", "eval_return_per_agent", "eval_success_rate", "eval_lone_lift_rate",
-    "wall_time",
+    "buffer_success_steps", "wall_time",
 )
 
 
@@ -260,6 +260,7 @@ class Trainer:
             "eval_return_per_agent": ev["return_per_agent"],
             "eval_success_rate": ev["success_rate"],
             "eval_lone_lift_rate": ev["lone_lift_rate"],
+            "buffer_success_steps": self.buffer.success_steps(),
             "wall_time": round(self.wall, 3),
         }
         for k in self.columns:

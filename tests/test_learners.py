@@ -9,7 +9,7 @@ from avgm_arms.buffer import EpisodeBatch
 from avgm_arms.envs.base import EnvInfo
 from avgm_arms.learners import ALGOS, AVGMLearner
 from avgm_arms.modules import ActionEncoder, greedy_marginal, select_neighbours
-from avgm_arms.modules.avgm import neighbour_actions, neighbour_relative, straight_through
+from avgm_arms.modules.avgm import candidate_actions, neighbour_actions, neighbour_relative, straight_through
 from avgm_arms.modules.mixers import QMixer, QPLEXMixer, VDNMixer
 from avgm_arms.train import resolve_config
 
@@ -196,31 +196,9 @@ def test_encoder_with_varying_visible_agents(n):
     assert (valid_half <= valid).all() and m_half.equal(m)
 
 
-def test_encoder_matches_the_attention_written_out():
-    """The encoder's shortcuts (composed linear maps, weighted histograms instead of one-hots, the
-    homogeneous pass, the straight-through Function) compute the plain attention of its docstring."""
-    torch.manual_seed(0)
-    b, n, k, d, a, z = 3, 4, 3, 3, 5, 8
-    enc = ActionEncoder(7, d, a, z_dim=z, embed=6, hidden=10)
-    obs, rel = torch.randn(b, n, 7), torch.randn(b, n, k, d)
-    valid = torch.rand(b, n, k) < 0.6
-    valid[0, 0] = False  # an agent that sees nobody
-    act = torch.randint(a, (b, n, k))
-    rel_m = rel * valid.unsqueeze(-1)
-    keys = enc.key(torch.cat([rel_m, rel_m.norm(dim=-1, keepdim=True)], -1))  # (b, n, k, embed)
-    score = (enc.query(obs).unsqueeze(-2) * keys).sum(-1) * enc.scale
-    blocked = ~valid
-    blocked[..., 0] &= valid.any(-1)  # an agent that sees nobody attends to one all-zero neighbour
-    w = torch.softmax(score.masked_fill(blocked, float("-inf")), -1)
-    values = enc.embed_rel(rel_m) + enc.embed_act(torch.nn.functional.one_hot(act, a).float()) * valid.unsqueeze(-1)
-    expected = enc.out((w.unsqueeze(-1) * values).sum(-2))
-    torch.testing.assert_close(enc(obs, rel, act, valid), expected)
-    att = enc.attend(obs, rel, valid)
-    for action in range(a):  # homogeneous: every neighbour takes one action
-        same = enc.logits(att, torch.full_like(act, action))
-        torch.testing.assert_close(enc.homogeneous(att)[..., action, :][valid.any(-1)], same[valid.any(-1)])
-    logits = torch.randn(6, z, requires_grad=True)
-    weights = torch.randn(z)
+def test_straight_through_gradient_is_the_softmax_gradient():
+    logits = torch.randn(6, 8, requires_grad=True)
+    weights = torch.randn(8)
     (grad_st,) = torch.autograd.grad((straight_through(logits)[0] * weights).sum(), logits)
     (grad_soft,) = torch.autograd.grad((torch.softmax(logits, -1) * weights).sum(), logits)
     torch.testing.assert_close(grad_st, grad_soft)
@@ -247,13 +225,13 @@ def test_avgm_uses_q_alone_without_neighbours():
     learner.update(batch)
     state = learner.optimisers["critic"].state
     # the gradient of the last update reached only the Q_alone outputs
-    assert state[learner.nets["coll_head"].weight]["square_avg"].abs().max() == 0
+    assert state[learner.nets["coll_head"].out.weight]["square_avg"].abs().max() == 0
     assert state[learner.nets["critic"].out.weight]["square_avg"].abs().max() > 0
     # with everyone visible the Q_coll outputs learn too
     learner2 = AVGMLearner(inf, run_cfg())
     learner2.update(random_batch(inf, visible=torch.ones(4, 6, 2, 2, dtype=torch.bool)))
     state2 = learner2.optimisers["critic"].state
-    assert state2[learner2.nets["coll_head"].weight]["square_avg"].abs().max() > 0
+    assert state2[learner2.nets["coll_head"].out.weight]["square_avg"].abs().max() > 0
 
 
 @pytest.mark.parametrize("credit", ["greedy", "actual", "none"])
@@ -265,40 +243,43 @@ def test_avgm_ablations_run(credit, neighbours):
     assert all(torch.isfinite(torch.tensor(v)) for v in stats.values())
 
 
-def test_observed_categories_cover_what_the_encoder_emits():
-    """z* may only take categories the encoder emits for this observation (one neighbour: exhaustive)."""
-    inf = info(n=2, a=4)
+def test_candidate_categories_are_what_the_encoder_emits():
+    """z* may only take categories the encoder emits for this observation for the candidate
+    neighbour actions (checked one candidate set at a time) and the replayed one."""
+    inf = info(n=3, a=4)
     learner = AVGMLearner(inf, run_cfg(avgm={"z_dim": 16}))
-    batch = random_batch(inf, visible=torch.ones(4, 6, 2, 2, dtype=torch.bool))
+    batch = random_batch(inf, visible=torch.ones(4, 6, 3, 3, dtype=torch.bool))
     x = learner.agent_inputs(batch.obs[:, :-1])
-    idx, valid, _ = select_neighbours(batch.visible[:, :-1], batch.relative[:, :-1], 4)
-    z_replayed = learner.encode(x, idx, valid, batch.relative[:, :-1], batch.actions).argmax(-1)
-    att = learner.attend(x, idx, valid, batch.relative[:, :-1])
-    cand = learner.observed_categories(att, valid, z_replayed)
-    allowed = torch.zeros(*cand.shape[:-1], 16, dtype=torch.bool).scatter_(-1, cand, True)
-    expected = torch.zeros_like(allowed)
-    for b in range(inf.n_actions):  # an independent loop over the partner's action
-        z = learner.encode(x, idx, valid, batch.relative[:, :-1], torch.full_like(batch.actions, b)).argmax(-1)
-        expected |= torch.nn.functional.one_hot(z, 16).bool()
-    assert allowed.equal(expected) and allowed.sum(-1).min() >= 1
+    rel = batch.relative[:, :-1]
+    idx, valid, _ = select_neighbours(batch.visible[:, :-1], rel, 4)
+    lazy = torch.randint(4, (4, 5, 3), generator=torch.Generator().manual_seed(0))
+    z_replayed = learner.encode(x, idx, valid, rel, batch.actions).argmax(-1)
+    cand = learner.candidate_categories(learner.attend(x, idx, valid, rel), idx, lazy, z_replayed)
+    sets = candidate_actions(neighbour_actions(idx, lazy), 4)  # (B, T, N, C, K)
+    assert cand.shape[-1] == sets.shape[-2] + 1 and cand[..., -1].equal(z_replayed)
+    enc = learner.nets["encoder"]
+    for c in range(sets.shape[-2]):  # one candidate set at a time, through the plain forward
+        z = enc(x, neighbour_relative(idx, rel), sets[..., c, :], valid).argmax(-1)
+        assert cand[..., c].equal(z)
 
 
-def test_explain_searches_z_among_the_categories_the_encoder_emits():
-    """A recording's z* comes from the same candidate set as training's: one category per
-    homogeneous partner action (2 agents: every category the encoder can emit there)."""
-    inf = info(n=2, a=4)
+def test_explain_searches_z_among_the_candidate_categories():
+    """A recording's z* comes from the same candidate set as training's (without a replayed one)."""
+    inf = info(n=3, a=4)
     learner = AVGMLearner(inf, run_cfg(avgm={"z_dim": 16}))
     learner.update(random_batch(inf))
     g = torch.Generator().manual_seed(1)
-    obs = torch.randn(5, 2, inf.obs_dim, generator=g)
-    visible = ~torch.eye(2, dtype=torch.bool).expand(5, 2, 2)
-    relative = torch.randn(5, 2, 2, inf.rel_dim, generator=g)
-    z = learner.explain(obs, None, visible=visible, relative=relative)["z"]  # (5, 2)
+    obs = torch.randn(5, 3, inf.obs_dim, generator=g)
+    visible = ~torch.eye(3, dtype=torch.bool).expand(5, 3, 3)
+    relative = torch.randn(5, 3, 3, inf.rel_dim, generator=g)
+    out = learner.explain(obs, None, visible=visible, relative=relative)
     x = learner.agent_inputs(obs).unsqueeze(1)
+    coll, alone = learner.critic_values("", x)
     idx, valid, _ = select_neighbours(visible.unsqueeze(1), relative.unsqueeze(1), 4)
-    emitted = torch.stack([learner.encode(x, idx, valid, relative.unsqueeze(1), torch.full((5, 1, 2), b)).argmax(-1)[:, 0]
-                           for b in range(inf.n_actions)])  # (A, 5, 2)
-    assert (emitted == z).any(0).all()
+    cand = learner.candidate_categories(learner.attend(x, idx, valid, relative.unsqueeze(1)), idx,
+                                        alone.argmax(-1))[:, 0]  # (5, 3, C)
+    assert (cand == out["z"].unsqueeze(-1)).any(-1).all()
+    best = coll[:, 0].amax(-1).gather(-1, cand)  # max_a Q_coll at each candidate
+    torch.testing.assert_close(coll[:, 0].amax(-1).gather(-1, out["z"].unsqueeze(-1)).squeeze(-1), best.amax(-1))
     # q_p is the executed policy whatever the search
-    out = learner.explain(obs, None)
-    torch.testing.assert_close(out["q_p"], learner.nets["policy"](x)[0][:, 0])
+    torch.testing.assert_close(learner.explain(obs, None)["q_p"], learner.nets["policy"](x)[0][:, 0])

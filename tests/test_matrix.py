@@ -10,25 +10,29 @@ from avgm_arms import make_env
 from avgm_arms.config import ConfigError
 
 
-@pytest.mark.parametrize("n_agents,n_actions", [(2, 3), (3, 2), (4, 3)])
-def test_payoff_table(n_agents, n_actions):
-    env = make_env("matrix", n_agents=n_agents, n_actions=n_actions, reward=1.5, penalty=0.7)
+@pytest.mark.parametrize("n_agents,n_actions,k", [(2, 3, None), (3, 2, None), (4, 3, None), (3, 3, 2), (4, 2, 3),
+                                                  (5, 2, 1)])
+def test_payoff_table(n_agents, n_actions, k):
+    """R when at least k (default all) cooperate, -P when 1..k-1 do, 0 when nobody does."""
+    env = make_env("matrix", n_agents=n_agents, n_actions=n_actions, reward=1.5, penalty=0.7, min_cooperators=k)
+    need = n_agents if k is None else k
     for joint in itertools.product(range(n_actions), repeat=n_agents):
         env.reset(seed=0)
         _, rew, term, trunc, infos = env.step(dict(zip(env.possible_agents, joint)))
         coop = np.array(joint) == 0
-        expected = 1.5 if coop.all() else -0.7 if coop.any() else 0.0
+        won = coop.sum() >= need
+        expected = 1.5 if won else -0.7 if coop.any() else 0.0
         assert all(r == pytest.approx(expected) for r in rew.values())
         assert all(term.values()) and not any(trunc.values())
         for i, a in enumerate(env.possible_agents):
             info = infos[a]
-            assert info["success"] == bool(coop.all())
-            assert bool(info["lone_lift"]) == bool(coop[i] and not coop.all())
+            assert info["success"] == bool(won)
+            assert bool(info["lone_lift"]) == bool(coop[i] and not won)
             assert info["visible"].shape == (n_agents,) and info["visible"].sum() == n_agents - 1
             assert not info["visible"][i]
             assert info["relative"].shape == (n_agents, env.info.rel_dim)
         assert sum(float(infos[a]["energy"]) for a in env.possible_agents) == pytest.approx(
-            0.7 if coop.any() and not coop.all() else 0.0)
+            0.7 if coop.any() and not won else 0.0)
 
 
 def test_repeated_game_and_api():
@@ -45,5 +49,7 @@ def test_repeated_game_and_api():
 def test_bad_config():
     with pytest.raises(ConfigError, match="n_agents"):
         make_env("matrix", n_agents=1)
+    with pytest.raises(ConfigError, match="min_cooperators"):
+        make_env("matrix", n_agents=3, min_cooperators=4)
     with pytest.raises(ConfigError, match="unknown config key 'env.players'"):
         make_env("matrix", players=2)

@@ -113,8 +113,8 @@ def time_components(n: int, b: int, t: int, repeats: int) -> dict[str, float]:
     def critic():  # as the update: all Z x A values without gradient, the TD's (z, a) rows with it
         feat, _ = avgm.nets["critic"].features(x[:, :-1])
         with torch.no_grad():
-            avgm.nets["coll_head"](feat)
-        q_coll = avgm.coll_at(feat, torch.zeros_like(a), a)
+            avgm.nets["coll_head"].all(feat)
+        q_coll = avgm.gather(avgm.nets["coll_head"](feat, torch.zeros_like(a)), a)
         (q_coll.sum() + avgm.nets["critic"].out(feat).sum()).backward()
 
     def encoder():

@@ -1,5 +1,6 @@
 """Print an AVGM run's decision at each step of one greedy episode: what each agent sees, the
-categories its encoder emits for each partner action, Q_p, Q_alone and Q_coll at those categories.
+categories its encoder emits for the candidate neighbour actions of the z* search (all lazy; the m
+nearest take b, the rest lazy), Q_p, Q_alone, Q_coll at those categories and the search's z*.
 
     .venv/bin/python tools/inspect_avgm.py RUN_DIR [--seed 0] [--steps 4] [--actions reach,grasp_lift]
 
@@ -15,6 +16,7 @@ import numpy as np
 import torch
 
 from avgm_arms.modules import select_neighbours
+from avgm_arms.modules.avgm import candidate_actions, neighbour_actions
 from avgm_arms.train import load_run
 
 
@@ -30,7 +32,7 @@ def main() -> None:
     ap.add_argument("--actions", default="", help="comma-separated forced first actions")
     args = ap.parse_args()
     env, learner = load_run(args.run_dir)
-    if not hasattr(learner, "observed_categories"):
+    if not hasattr(learner, "candidate_categories"):
         raise SystemExit(f"{args.run_dir} is not an AVGM run")
     names, agents = env.info.action_names, env.possible_agents
     forced = [names.index(a) for a in args.actions.split(",") if a]
@@ -44,7 +46,10 @@ def main() -> None:
             coll, alone = learner.critic_values("", x)
             q_p, _ = learner.nets["policy"](x)
             idx, valid, _ = select_neighbours(vis, rel, learner.cfg.avgm.max_neighbours)
-            emitted = learner.nets["encoder"].homogeneous(learner.attend(x, idx, valid, rel)).argmax(-1)
+            lazy = alone.argmax(-1)
+            sets = candidate_actions(neighbour_actions(idx, lazy), len(names))[0, 0]  # (N, C, K)
+            emitted = learner.candidate_categories(learner.attend(x, idx, valid, rel), idx, lazy)[0, 0]
+            z_star = learner.explain(o, None, visible=vis[:, 0], relative=rel[:, 0])["z"][0]
         act = q_p[0, 0].argmax(-1)
         if t < len(forced):
             act = torch.full_like(act, forced[t])
@@ -53,10 +58,13 @@ def main() -> None:
             sees = [agents[j] for j in np.flatnonzero(vis[0, 0, i])]
             print(f"  {agent} sees {sees or 'nobody'}  Q_p {fmt(q_p[0, 0, i])}  Q_alone {fmt(alone[0, 0, i])}")
             if sees:
-                cats = emitted[0, 0, i].tolist()
-                print(f"    category per partner action {dict(zip(names, cats))}")
-                for z in sorted(set(cats)):
-                    print(f"    Q_coll(z={z:2d}) {fmt(coll[0, 0, i, z])}")
+                near = [agents[j] for j in idx[0, 0, i][valid[0, 0, i]]]
+                cats = {"+".join(names[b] for b in sets[i, c][: len(near)]): int(emitted[i, c])
+                        for c in range(sets.shape[1])}
+                print(f"    category per neighbour actions ({', '.join(near)}, nearest first) {cats}")
+                for z in sorted(set(cats.values())):
+                    star = "  <- z*" if z == int(z_star[i]) else ""
+                    print(f"    Q_coll(z={z:2d}) {fmt(coll[0, 0, i, z])}{star}")
         obs, rewards, term, trunc, infos = env.step({a: int(act[i]) for i, a in enumerate(agents)})
         print(f"  team reward {rewards[agents[0]]:+.3f}")
         if any(term.values()) or any(trunc.values()):

@@ -33,6 +33,11 @@ class EnvInfo:
     episode_limit: int  # macro-steps before truncation
     action_names: tuple[str, ...]
     coop_action: int  # index of the cooperative action (lone use of it is penalised)
+    coop_actions: tuple[int, ...] = ()  # every cooperative action where there are several (grid attacks)
+
+    @property
+    def cooperative_actions(self) -> tuple[int, ...]:
+        return self.coop_actions or (self.coop_action,)
 
 
 class PhysicsError(RuntimeError):

@@ -1,8 +1,8 @@
 """A non-monotonic team matrix game, generalised to N agents: fast checks of credit assignment.
 
-Action 0 is "cooperate" (the lift); actions 1.. are lazy. One play pays the team
-``R`` if every agent cooperates, ``-P`` if some but not all do, and ``0`` if nobody does: the paper's
-appendix table (Table 4) for two agents. Every agent receives the team reward. ``episode_limit`` > 1
+Action 0 is "cooperate" (the lift); actions 1.. are lazy. One play pays the team ``R`` if at least
+``min_cooperators`` (k, default all N) agents cooperate, ``-P`` if 1..k-1 do, and ``0`` if nobody
+does: with k = N = 2 the paper's appendix table (Table 4). Every agent receives the team reward. ``episode_limit`` > 1
 repeats the game; the observation is ``[1, t / episode_limit]``, the state the same.
 
 By the paper's Eq. (5), individual utilities ``Q_i(tau_i, a_i)`` cannot represent the optimum when
@@ -11,8 +11,7 @@ cooperate. Under uniform exploration with ``n_actions = 3`` and two agents ``p_l
 ``P > R`` defeats monotonic factorisation.
 
 Same ``infos`` contract as every task: every agent sees every other (``visible``), ``relative`` is zero,
-``energy`` splits the penalty among the lone cooperators, ``success`` is the all-cooperate joint
-action, ``lone_lift`` marks agents that cooperated when the joint action was not all-cooperate.
+``energy`` splits the penalty among the lone cooperators, ``success`` is "at least k cooperate", ``lone_lift`` marks agents that cooperated when the joint action was not all-cooperate.
 """
 
 from __future__ import annotations
@@ -20,7 +19,7 @@ from __future__ import annotations
 from typing import Literal
 
 import numpy as np
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from avgm_arms.config import StrictModel
 from avgm_arms.envs.base import EnvInfo, TeamEnv
@@ -35,8 +34,20 @@ class Config(StrictModel):
     task: Literal["matrix"] = "matrix"
     n_agents: int = Field(2, ge=2, description="number of players")
     n_actions: int = Field(3, ge=2, description="action 0 cooperates, the others are lazy")
-    reward: float = Field(1.0, gt=0, description="R: team payoff when every agent cooperates")
-    penalty: float = Field(2.0, ge=0, description="P: team cost when some but not all cooperate")
+    min_cooperators: int | None = Field(
+        None, ge=1, description="k: cooperators needed for R (default: every agent)")
+    reward: float = Field(1.0, gt=0, description="R: team payoff when at least k agents cooperate")
+    penalty: float = Field(2.0, ge=0, description="P: team cost when 1..k-1 agents cooperate")
+
+    @model_validator(mode="after")
+    def _k_at_most_n(self):
+        if self.min_cooperators is not None and self.min_cooperators > self.n_agents:
+            raise ValueError(f"min_cooperators ({self.min_cooperators}) must be at most n_agents ({self.n_agents})")
+        return self
+
+    @property
+    def k(self) -> int:
+        return self.n_agents if self.min_cooperators is None else self.min_cooperators
     episode_limit: int = Field(1, ge=1, description="plays per episode")
     seed: int | None = Field(None, description="seed of the env's generator (the game is deterministic)")
 
@@ -65,10 +76,10 @@ class Env(TeamEnv):
 
     def payoff(self, actions: np.ndarray) -> float:
         """Team reward of one joint action (N,)."""
-        coop = actions == COOPERATE
-        if coop.all():
+        count = int((actions == COOPERATE).sum())
+        if count >= self.cfg.k:
             return self.cfg.reward
-        if coop.any():
+        if count > 0:
             return -self.cfg.penalty
         return 0.0
 
@@ -82,7 +93,7 @@ class Env(TeamEnv):
     def _infos(self, actions: np.ndarray | None) -> dict:
         n = self.cfg.n_agents
         coop = np.zeros(n, bool) if actions is None else actions == COOPERATE
-        success = bool(coop.all())
+        success = bool(coop.sum() >= self.cfg.k)
         lone = coop & (not success)
         energy = np.where(lone, self.cfg.penalty / max(int(lone.sum()), 1), 0.0)
         return {

@@ -1,9 +1,9 @@
 """AVGM: adaptive value decomposition with greedy marginal contribution (the paper's Method section).
 
 Networks (parameters shared across agents):
-  critic   one trunk with two heads: Q_alone(tau_i, a) (``critic``) and Q_coll(tau_i, z, a) for
-           every category z at once (``coll_head``: Z x A values, so the z* search is one batched
-           evaluation)
+  critic   one trunk with two heads: Q_alone(tau_i, a) (``critic``) and Q_coll(tau_i, z, a)
+           (``coll_head``: z is an input of one shared network; every category at once for the
+           z* search)
   mixer    QMIX mixer over Q_c (Eq. 7: Q_coll at the encoder's z_i when M_i > 0, else Q_alone)
   policy   Q_p(tau_i, a), the only network used to act (decentralised execution)
   encoder  attention over the neighbours' (relative features, actions) -> z_i (straight-through
@@ -12,11 +12,14 @@ Networks (parameters shared across agents):
 Losses per update (three RMSprop optimisers: critic + mixer, policy, encoder + reward model):
   L_e  (sum_i p_r(o_i, z_i, a_i) - r_t)^2                                        (Eq. 12)
   L_TD (Q_tot(s, u) - y)^2, y = r + gamma Q_tot^-(s', max_a Q_c^-(tau', z', a))  (Eq. 6)
-       + an independent TD loss on Q_alone where M_i > 0, so that Q_alone is trained on every
-       transition (through Q_tot where M_i = 0) and the lazy action a_l = argmax Q_alone is
-       meaningful even when agents always see each other
+       z' from the replayed next actions (the reference code; the paper's max over u_{t+1} is
+       not defined once u is replaced by categories)
+       + (``alone_td``) an independent TD loss on Q_alone where M_i > 0, so that the lazy action
+       a_l = argmax Q_alone is trained where agents always see each other
   L_p  (Q_p(tau, a) - phi*(tau, a))^2 where M_i > 0, (Q_p - Q_alone)^2 where M_i = 0  (Eq. 11)
        phi*(a) = Q_coll(z*, a) - Q_coll(z*, a_l), (z*, a*) = argmax_{z, a} Q_coll    (Eq. 10)
+       z* searched over the categories of candidate neighbour actions (:func:`candidate_actions`:
+       all lazy, and "the m nearest take b, the rest lazy" for every b and m) and the replayed one
 
 Ablations (``avgm`` config section): ``credit`` greedy | actual (phi with the replayed z) | none
 (Q_coll(z*, a) directly), ``z_dim``, ``neighbours`` visible | all | half_visible.
@@ -32,11 +35,12 @@ from pydantic import Field
 from avgm_arms.config import StrictModel
 from avgm_arms.learners.base import Learner
 from avgm_arms.modules import ActionEncoder, RewardModel, greedy_marginal, make_mixer, select_neighbours
-from avgm_arms.modules.avgm import Attended, marginal, neighbour_actions, neighbour_relative, straight_through
+from avgm_arms.modules.avgm import (Attended, CollHead, candidate_actions, marginal, neighbour_actions,
+                                    neighbour_relative, straight_through)
 
 
 class AVGMConfig(StrictModel):
-    """AVGM options (defaults from the paper's appendix where it gives them)."""
+    """AVGM options (defaults from the paper, or the reference code where the paper is silent)."""
 
     credit: Literal["greedy", "actual", "none"] = Field(
         "greedy", description="policy target: greedy marginal contribution (paper), actual "
@@ -46,26 +50,25 @@ class AVGMConfig(StrictModel):
         "visible", description="whose actions the encoder sees")
     max_neighbours: int = Field(4, ge=1, description="K nearest neighbours the encoder attends to")
     encoder_embed: int = Field(32, ge=1, description="attention embedding size")
-    target_z: Literal["greedy", "replayed"] = Field(
-        "greedy", description="z' in the TD target from the others' greedy Q_p actions or the "
-        "replayed next actions")
+    target_z: Literal["replayed", "greedy"] = Field(
+        "replayed", description="z' in the TD target from the replayed next actions (reference code) "
+        "or from the others' greedy Q_p actions")
     policy_actions: Literal["taken", "all"] = Field(
         "taken", description="Eq. 11 on the taken action (paper) or on every action")
-    z_search: Literal["observed", "usage"] = Field(
-        "observed", description="categories z* may take: those the encoder emits for this "
-        "observation when the neighbours all take one same action (A candidates) or the replayed "
-        "ones (observed), or every category emitted recently anywhere (usage)")
+    z_search: Literal["candidates", "usage"] = Field(
+        "candidates", description="categories z* may take: those the encoder emits for this "
+        "observation for the candidate neighbour actions (all lazy; the m nearest take b, the rest "
+        "lazy) and the replayed one, or every category emitted recently anywhere (usage)")
     sample_z: bool = Field(False, description="train the encoder on sampled categories z ~ f(u^-) "
                            "(Gumbel straight-through) instead of the argmax (straight-through, as the "
                            "reference code); the critic always gets the argmax")
     alone_td: Literal["team", "all", "off"] = Field(
         "team", description="independent TD loss on Q_alone (team reward) where M_i > 0, so that "
         "Q_alone is trained on every transition (the mixed TD trains it where M_i = 0); all: on every "
-        "row, competing there with the mixed TD; off: the mixed TD only (the reference code)")
+        "row, competing there with the mixed TD; off: the mixed TD only (the paper and reference code)")
     coll_td: bool = Field(
-        True, description="also an independent TD loss on Q_coll(z, a) (team reward) where M_i > 0: "
-        "it pins Q_coll to the value of a_i when the others act as z says, the scale the z* search "
-        "compares across categories (the mixed TD alone fixes it only up to the mixer); false: the paper")
+        False, description="also an independent TD loss on Q_coll(z, a) (team reward) where M_i > 0 "
+        "(false: the paper, where Q_coll learns only through the mixer)")
     z_usage_decay: float = Field(0.99, gt=0, lt=1, description="EMA decay of category usage")
     z_min_usage: float = Field(1e-3, ge=0, description="categories used less are left out of z*")
 
@@ -73,13 +76,13 @@ class AVGMConfig(StrictModel):
 class AVGMLearner(Learner):
     config_key = "avgm"
     loss_names = ("td_loss", "alone_loss", "coll_loss", "policy_loss", "encoder_loss", "z_used", "coop_phi",
-                  "grad_norm")
+                  "policy_follows_phi", "lazy_is_coop", "grad_norm")
 
     def build(self) -> None:
         c = self.cfg.avgm
         self.z = c.z_dim
         self.nets["critic"] = self.agent_net(self.n_actions)  # Q_alone head on the shared trunk
-        self.nets["coll_head"] = torch.nn.Linear(self.nets["critic"].feature_dim, self.z * self.n_actions)
+        self.nets["coll_head"] = CollHead(self.nets["critic"].feature_dim, self.z, self.n_actions, self.mcfg.hidden)
         self.nets["mixer"] = make_mixer("qmix", self.n, self.info.state_dim, embed=self.mcfg.mixer_embed,
                                         hypernet_embed=self.mcfg.hypernet_embed)
         self.nets["policy"] = self.agent_net(self.n_actions)
@@ -91,6 +94,7 @@ class AVGMLearner(Learner):
         self.add_optimiser("critic", "critic", "coll_head", "mixer")
         self.add_optimiser("policy", "policy")
         self.add_optimiser("encoder", "encoder", "reward_model")
+        self.coop = torch.tensor(self.info.cooperative_actions)
         self.z_usage = torch.zeros(self.z)  # EMA of how often each category is emitted
         self.usage_steps = 0  # for the EMA's bias correction
 
@@ -98,18 +102,7 @@ class AVGMLearner(Learner):
     def critic_values(self, prefix: str, x: torch.Tensor):
         """x (B, T, N, I) -> Q_coll (B, T, N, Z, A), Q_alone (B, T, N, A); prefix "" or "target_"."""
         feat, _ = self.nets[prefix + "critic"].features(x)
-        coll = self.nets[prefix + "coll_head"](feat).unflatten(-1, (self.z, self.n_actions))
-        return coll, self.nets[prefix + "critic"].out(feat)
-
-    def coll_at(self, feat: torch.Tensor, z: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
-        """Q_coll(tau, z, a) for one (z, a) per row: feat (..., F), z and a (...) long -> (...).
-
-        Reads only the head's rows z * A + a, so the TD gradient does not span all Z x A outputs
-        (index_select: its backward is an index_add, cheaper than the dense head's)."""
-        head = self.nets["coll_head"]
-        row = (z * self.n_actions + a).flatten()
-        w = head.weight.index_select(0, row).view(*feat.shape)
-        return (w * feat).sum(-1) + head.bias.index_select(0, row).view(z.shape)
+        return self.nets[prefix + "coll_head"].all(feat), self.nets[prefix + "critic"].out(feat)
 
     @staticmethod
     def at_z(q_coll: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
@@ -134,17 +127,17 @@ class AVGMLearner(Learner):
         return z_st, z_idx
 
     @torch.no_grad()
-    def observed_categories(self, att: Attended, valid, z_replayed) -> torch.Tensor:
-        """(B, T, N, A + 1) long: the categories the encoder emits for each agent's observation when
-        every neighbour takes one same action b (all b at once), then the replayed one (z_replayed
-        (B, T, N)). With one neighbour that is every category it can emit there. An agent without
-        neighbours has one category whatever the others do: the replayed one, repeated.
+    def candidate_categories(self, att: Attended, idx: torch.Tensor, lazy: torch.Tensor,
+                             z_replayed: torch.Tensor | None = None) -> torch.Tensor:
+        """(..., N, C) long: the categories the encoder emits for each agent's observation for the
+        candidate neighbour actions of :func:`candidate_actions` (built from every agent's lazy
+        action ``lazy`` (..., N)), then the replayed category z_replayed (..., N) if given.
 
-        att: the encoder's attention for these agents; valid (B, T, N, K) their chosen neighbours.
+        att: the encoder's attention for these agents; idx (..., N, K) their chosen neighbours.
         """
-        z = self.nets["encoder"].homogeneous(att).max(-1).indices  # (B, T, N, A)
-        z = torch.where(valid.any(-1, keepdim=True), z, z_replayed.unsqueeze(-1))
-        return torch.cat([z, z_replayed.unsqueeze(-1)], -1)
+        acts = candidate_actions(neighbour_actions(idx, lazy), self.n_actions)  # (..., N, C, K)
+        z = self.nets["encoder"].logits(att, acts).max(-1).indices
+        return z if z_replayed is None else torch.cat([z, z_replayed.unsqueeze(-1)], -1)
 
     def allowed(self) -> torch.Tensor:
         """(Z,) bool: the categories the encoder has recently emitted (all before the first update)."""
@@ -154,6 +147,13 @@ class AVGMLearner(Learner):
         ok = usage > self.cfg.avgm.z_min_usage
         return ok if ok.any() else torch.ones_like(ok)
 
+    def search(self, coll: torch.Tensor, lazy: torch.Tensor, att: Attended, idx: torch.Tensor,
+               z_replayed: torch.Tensor | None = None):
+        """Greedy marginal contribution phi* (..., N, A) and z* (..., N) with the configured search."""
+        if self.cfg.avgm.z_search == "usage":
+            return greedy_marginal(coll, lazy, self.allowed())
+        return greedy_marginal(coll, lazy, candidates=self.candidate_categories(att, idx, lazy, z_replayed))
+
     @torch.no_grad()
     def explain(self, obs: torch.Tensor, hidden: torch.Tensor | None, visible: torch.Tensor | None = None,
                 relative: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
@@ -161,10 +161,9 @@ class AVGMLearner(Learner):
         policy, ``phi`` (E, N, A) the greedy marginal contribution phi*(a) and ``z`` (E, N) its z*.
 
         With the env's ``visible`` (E, N, N) and ``relative`` (E, N, N, D), z* is searched as in
-        training (``z_search=observed``): over the categories the encoder emits for this observation
-        when the neighbours all take one same action (no neighbour actions exist before acting);
-        without them, over the categories emitted recently. Nothing here draws from a random
-        generator (``half_visible`` is taken as ``visible``).
+        training, over the categories of the candidate neighbour actions (no replayed actions exist
+        before acting); without them, over the categories emitted recently. Nothing here draws from a
+        random generator (``half_visible`` is taken as ``visible``).
         """
         c = self.cfg.avgm
         x = self.agent_inputs(obs).unsqueeze(1)  # (E, 1, N, I)
@@ -176,9 +175,7 @@ class AVGMLearner(Learner):
             vis, rel = visible.unsqueeze(1), relative.unsqueeze(1)
             mode = "all" if c.neighbours == "all" else "visible"
             idx, valid, _ = select_neighbours(vis, rel, c.max_neighbours, mode)
-            att = self.attend(x, idx, valid, rel)
-            alone_z = self.nets["encoder"].logits(att, torch.zeros_like(idx)).argmax(-1)  # nobody seen
-            phi, z_star = greedy_marginal(coll, lazy, candidates=self.observed_categories(att, valid, alone_z))
+            phi, z_star = self.search(coll, lazy, self.attend(x, idx, valid, rel), idx)
         q_p, _ = self.nets["policy"](x, hidden)
         return {"q_p": q_p[:, 0], "phi": phi[:, 0], "z": z_star[:, 0]}
 
@@ -191,8 +188,7 @@ class AVGMLearner(Learner):
                                           self.generator)
         team = m > 0  # (B, T+1, N): M_i > 0 selects Q_coll (Eq. 7)
         encoder = self.nets["encoder"]
-        # the attention does not depend on actions: one pass serves the replayed, next and
-        # homogeneous actions below
+        # the action-independent attention, once: it serves the replayed, next and candidate actions
         att = self.attend(x, idx, valid, batch.relative)
 
         # encoder + predictive reward model (Eq. 12), masked over padding
@@ -204,10 +200,8 @@ class AVGMLearner(Learner):
         # critic: Q_c -> QMIX -> TD (Eq. 6, 7); z enters without gradient
         feat, _ = self.nets["critic"].features(x[:, :-1])  # (B, T, N, F)
         alone_t = self.nets["critic"].out(feat)  # (B, T, N, A)
-        with torch.no_grad():  # every category at once, for the z* search (Eq. 10)
-            coll_t = self.nets["coll_head"](feat).unflatten(-1, (self.z, self.n_actions))  # (B, T, N, Z, A)
         q_alone = self.gather(alone_t, a)
-        q_coll = self.coll_at(feat, z_idx, a)
+        q_coll = self.gather(self.nets["coll_head"](feat, z_idx), a)
         q_c = torch.where(team[:, :-1], q_coll, q_alone)
         q_tot = self.nets["mixer"](q_c, batch.state[:, :-1])
         qp_all, _ = self.nets["policy"](x)  # (B, T+1, N, A)
@@ -218,9 +212,10 @@ class AVGMLearner(Learner):
             else:
                 a_next = greedy_next
             z_next = encoder.logits(att[:, 1:].detach(), neighbour_actions(idx[:, 1:], a_next)).max(-1).indices
-            t_coll, t_alone = self.critic_values("target_", x)  # whole sequence: a GRU needs it
-            t_alone_max = t_alone[:, 1:].amax(-1)  # (B, T, N)
-            t_coll_max = self.at_z(t_coll[:, 1:], z_next).amax(-1)
+            t_feat, _ = self.nets["target_critic"].features(x)  # whole sequence: a GRU needs it
+            t_feat = t_feat[:, 1:]
+            t_alone_max = self.nets["target_critic"].out(t_feat).amax(-1)  # (B, T, N)
+            t_coll_max = self.nets["target_coll_head"](t_feat, z_next).amax(-1)
             next_c = torch.where(team[:, 1:], t_coll_max, t_alone_max)
             y = self.td_target(batch, self.nets["target_mixer"](next_c, batch.state[:, 1:]))
             y_alone = self.td_target(batch, t_alone_max)
@@ -236,16 +231,13 @@ class AVGMLearner(Learner):
 
         # policy (Eq. 9-11): targets from the current critic, no gradient into it
         with torch.no_grad():
+            coll_t = self.nets["coll_head"].all(feat)  # (B, T, N, Z, A): every category, for z*
             alone_d = alone_t.detach()  # the policy's target where M_i = 0
             lazy = alone_d.argmax(-1)  # a_l (Eq. 9)
             if c.credit == "actual":
                 phi = marginal(self.at_z(coll_t, z_idx), lazy)
             else:
-                if c.z_search == "observed":
-                    cand = self.observed_categories(att[:, :-1].detach(), valid[:, :-1], z_idx)
-                    phi, z_star = greedy_marginal(coll_t, lazy, candidates=cand)
-                else:
-                    phi, z_star = greedy_marginal(coll_t, lazy, self.allowed())
+                phi, z_star = self.search(coll_t, lazy, att[:, :-1].detach(), idx[:, :-1], z_idx)
                 if c.credit == "none":
                     phi = self.at_z(coll_t, z_star)
             target_p = torch.where(team[:, :-1].unsqueeze(-1), phi, alone_d)  # (B, T, N, A)
@@ -258,7 +250,6 @@ class AVGMLearner(Learner):
 
         norm = self.step_all({"critic": critic_loss, "policy": policy_loss, "encoder": enc_loss})["critic"]
         self.track_usage(z_idx, team[:, :-1], mask)
-        coop = self.info.coop_action
         return {
             "td_loss": td_loss.item(),
             "alone_loss": alone_loss.item(),
@@ -266,9 +257,21 @@ class AVGMLearner(Learner):
             "policy_loss": policy_loss.item(),
             "encoder_loss": enc_loss.item(),
             "z_used": float(self.allowed().sum()),
-            "coop_phi": self.masked_mean(phi[..., coop] * team[:, :-1], mask).item(),
+            **self.diagnostics(phi, qp.detach(), lazy, team_rows),
             "grad_norm": norm,
         }
+
+    @torch.no_grad()
+    def diagnostics(self, phi, qp, lazy, rows) -> dict[str, float]:
+        """What says why a run fails, over the rows (B, T, N) where M_i > 0: ``coop_phi`` the mean
+        phi* of the cooperative actions (all of them: the grid has four attacks), ``policy_follows_phi``
+        how often argmax Q_p = argmax phi*, ``lazy_is_coop`` how often a_l is a cooperative action."""
+        coop_phi = phi.index_select(-1, self.coop).mean(-1)
+        follows = (qp.argmax(-1) == phi.argmax(-1)).float()
+        lazy_coop = torch.isin(lazy, self.coop).float()
+        return {"coop_phi": self.masked_mean(coop_phi, rows).item(),
+                "policy_follows_phi": self.masked_mean(follows, rows).item(),
+                "lazy_is_coop": self.masked_mean(lazy_coop, rows).item()}
 
     @torch.no_grad()
     def track_usage(self, z_idx, team, mask) -> None:

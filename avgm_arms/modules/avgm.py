@@ -1,6 +1,7 @@
-"""AVGM's parts beyond the critic and policy networks: neighbour selection, the action encoder
-(attention over the visible agents' actions -> one of Z categories), the predictive reward model
-and the greedy marginal contribution (paper Eqs. 10 and 12).
+"""AVGM's parts beyond the agent networks: neighbour selection, the action encoder (attention over
+the visible agents' positions and actions -> one of Z categories), the candidate joint actions of
+the z* search, the z-conditioned Q_coll head, the predictive reward model and the greedy marginal
+contribution (paper Eqs. 7, 10 and 12).
 """
 
 from __future__ import annotations
@@ -42,12 +43,9 @@ def select_neighbours(visible: torch.Tensor, relative: torch.Tensor, k: int, mod
     else:
         raise ValueError(f"unknown neighbours mode '{mode}'; valid: {', '.join(NEIGHBOURS)}")
     kk = max(1, min(k, n - 1))
-    if kk == n - 1 and n > 1:  # everyone else fits: no distances, no sort (attention is order-free)
-        idx = torch.arange(n, device=visible.device).expand(n, n)[others].view(n, n - 1)
-        idx = idx.expand(*visible.shape[:-1], n - 1)
-    else:
-        dist = relative.norm(dim=-1).masked_fill(~cand, float("inf"))
-        idx = dist.topk(kk, dim=-1, largest=False).indices  # (..., N, K), nearest first
+    # nearest first (the z* candidates take prefixes of this order); ties keep the lower index
+    dist = relative.norm(dim=-1).masked_fill(~cand, float("inf"))
+    idx = dist.sort(dim=-1, stable=True).indices[..., :kk]  # (..., N, K)
     valid = cand.gather(-1, idx)
     return idx, valid, m
 
@@ -65,36 +63,39 @@ def neighbour_actions(idx: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
 
 @dataclass(frozen=True)
 class Attended:
-    """The action-independent part of the encoder for a batch of agents: attention weights
-    ``w`` (..., N, K) (zero on invalid slots) and ``base`` (..., N, hidden), the first output layer's
-    pre-activation from the attended relative features. The logits of any set of neighbour actions
-    follow from these cheaply (:meth:`ActionEncoder.logits`)."""
+    """The action-independent part of the encoder for a batch of agents, from which the logits of
+    any set of neighbour actions follow cheaply (:meth:`ActionEncoder.logits`).
 
-    w: torch.Tensor
-    base: torch.Tensor
+    s_rel (..., N, K): each neighbour's attention score from where it is (-inf on blocked slots);
+    s_act (..., N, A): the score each action adds to a neighbour taking it; rel_h (..., N, K, H):
+    each neighbour's position embedding through the output MLP's first layer; valid (..., N, K).
+    """
 
-    def __getitem__(self, key) -> "Attended":  # slice both, e.g. att[:, 1:] for the next steps
-        return Attended(self.w[key], self.base[key])
+    s_rel: torch.Tensor
+    s_act: torch.Tensor
+    rel_h: torch.Tensor
+    valid: torch.Tensor
+
+    def __getitem__(self, key) -> "Attended":  # slice every field, e.g. att[:, 1:] for the next steps
+        return Attended(self.s_rel[key], self.s_act[key], self.rel_h[key], self.valid[key])
 
     def detach(self) -> "Attended":
-        return Attended(self.w.detach(), self.base.detach())
+        return Attended(self.s_rel.detach(), self.s_act.detach(), self.rel_h.detach(), self.valid)
 
 
 class ActionEncoder(nn.Module):
-    """z_i = f(u_i^-): attention over the neighbours' (relative features, action one-hot), queried
-    from agent i's own observation (not its action), to the logits of Z categories.
+    """z_i = f(u_i^-): attention over the neighbours' (relative features, action), queried from
+    agent i's own observation (not its action), to the logits of Z categories.
 
-    Dot-product attention: the query comes from o_i, the keys from each neighbour's relative
-    features [rel_j, |rel_j|], so the weights depend on "the information of o_i" and where the others
-    are, not on their actions. The attended values embed the actions, e_j = W_r rel_j + W_a a_j + b,
-    and since the weights sum to one the context is computed from the weighted means
-    ctx = W_r (sum_j w_j rel_j) + W_a (sum_j w_j a_j) + b. An agent with no valid neighbour attends
-    to one all-zero neighbour (ctx = b).
+    Neighbour j is embedded from where it is and what it does, e_j = W_r [rel_j, |rel_j|] + b + E a_j
+    (a linear map of [rel_j, |rel_j|, onehot(a_j)]); its weight w_j = softmax_j(q_i . W_k e_j / sqrt(d))
+    with q_i = MLP(o_i); logits = MLP(sum_j w_j e_j). So which neighbour does what shapes both its
+    weight and its value: swapping two neighbours' actions changes the category. An agent with no
+    valid neighbour attends to one all-zero neighbour (e = b: the same category whatever anyone does).
 
-    Because the weights do not depend on the actions, :meth:`attend` runs once per batch and
-    :meth:`logits` turns it into categories for the replayed actions, for the next step's greedy
-    actions, and (:meth:`homogeneous`) for "every neighbour takes action b", for all b. The small
-    K and D dimensions are reduced with elementwise products, not batched matmuls of tiny matrices.
+    Because the score is q W_k (W_r rel_j + b) + q W_k E a_j, :meth:`attend` computes the
+    action-independent parts once per batch and :meth:`logits` evaluates any number of candidate
+    action sets from them with small reductions (no per-candidate embedding of size d).
     """
 
     def __init__(self, obs_dim: int, rel_dim: int, n_actions: int, z_dim: int = 32, embed: int = 32,
@@ -102,8 +103,8 @@ class ActionEncoder(nn.Module):
         super().__init__()
         self.n_actions, self.scale = n_actions, embed ** -0.5
         self.query = MLP([obs_dim, hidden, embed])
-        self.key = nn.Linear(rel_dim + 1, embed, bias=False)
-        self.embed_rel = nn.Linear(rel_dim, embed)
+        self.key = nn.Linear(embed, embed, bias=False)
+        self.embed_rel = nn.Linear(rel_dim + 1, embed)
         self.embed_act = nn.Linear(n_actions, embed, bias=False)
         self.out = MLP([embed, hidden, z_dim])
 
@@ -115,44 +116,76 @@ class ActionEncoder(nn.Module):
             first[..., 0] = True
             blocked = ~(valid | (~any_valid & first))
             rel = rel * valid.unsqueeze(-1)
-            feats = torch.cat([rel, rel.norm(dim=-1, keepdim=True)], -1) * self.scale  # (..., N, K, D+1)
-        # score_j = q . W_k [rel_j, |rel_j|], in the small relative-feature space; a key bias would add
-        # the same q . b_k to every score of a row, which the softmax ignores, so there is none
-        # q W_k with the query's last layer composed with W_k (hidden -> D+1: no embed-sized query)
-        last, k = self.query[2], self.key.weight
-        q_k = F.linear(self.query[1](self.query[0](obs)), k.T @ last.weight, last.bias @ k)  # (..., N, D+1)
-        score = (feats * q_k.unsqueeze(-2)).sum(-1).masked_fill(blocked, float("-inf"))
+            feats = torch.cat([rel, rel.norm(dim=-1, keepdim=True)], -1)  # (..., N, K, D+1)
+        rel_e = self.embed_rel(feats)  # (..., N, K, E)
+        q_k = self.query(obs) @ self.key.weight * self.scale  # (..., N, E): score_j = q . W_k e_j = q_k . e_j
+        s_rel = (rel_e * q_k.unsqueeze(-2)).sum(-1).masked_fill(blocked, float("-inf"))
+        s_act = q_k @ self.embed_act.weight  # (..., N, A)
+        rel_h = rel_e @ self.out[0].weight.T  # (..., N, K, H), the first output layer without its bias
+        return Attended(s_rel, s_act, rel_h, valid)
+
+    def logits(self, att: Attended, act: torch.Tensor) -> torch.Tensor:
+        """Logits (..., N, Z) for the neighbours' actions act (..., N, K) long, or (..., N, C, Z) for
+        C candidate action sets act (..., N, C, K) at once."""
+        single = act.dim() == att.valid.dim()
+        if single:
+            act = act.unsqueeze(-2)
+        valid = att.valid.unsqueeze(-2)  # (..., N, 1, K)
+        s_act = att.s_act.unsqueeze(-2).expand(*act.shape[:-1], self.n_actions)  # (..., N, C, A)
+        score = att.s_rel.unsqueeze(-2) + s_act.gather(-1, act) * valid  # (..., N, C, K)
         w = torch.softmax(score, -1)
-        rel_bar = (w.unsqueeze(-1) * rel).sum(-2)  # (..., N, D)
-        # out[0](embed_rel(rel_bar)) with the two linear maps composed into one (D -> hidden)
-        first, e = self.out[0], self.embed_rel
-        base = F.linear(rel_bar, first.weight @ e.weight, first.weight @ e.bias + first.bias)
-        return Attended(w * valid, base)
-
-    def per_action(self) -> torch.Tensor:
-        """(A, hidden): the first output layer's response to one neighbour action, W_1 W_a e_b."""
-        return self.embed_act.weight.T @ self.out[0].weight.T
-
-    def logits(self, att: Attended, act) -> torch.Tensor:
-        """Logits (..., N, Z) for the neighbours' actions act (..., N, K) long."""
-        # (..., N, A), the weighted action histogram sum_j w_j onehot(a_j), without the one-hots
-        act_bar = att.w.new_zeros(*act.shape[:-1], self.n_actions).scatter_add(-1, act, att.w)
-        h = torch.addmm(att.base.flatten(0, -2), act_bar.flatten(0, -2), self.per_action()).relu_()
-        return self.out[2](h).view(*att.base.shape[:-1], -1)
+        # sum_j w_j (W_1 e_j): positions by a small matmul, actions as a weighted histogram (no one-hots)
+        hist = w.new_zeros(*act.shape[:-1], self.n_actions).scatter_add(-1, act, w * valid)
+        pre = w @ att.rel_h + hist @ (self.embed_act.weight.T @ self.out[0].weight.T) + self.out[0].bias
+        z = self.out[2](pre.relu())  # (..., N, C, Z)
+        return z.squeeze(-2) if single else z
 
     def forward(self, obs, rel, act, valid):
         """obs (..., N, O); rel (..., N, K, D); act (..., N, K) long; valid (..., N, K) bool
         -> logits (..., N, Z)."""
         return self.logits(self.attend(obs, rel, valid), act)
 
-    def homogeneous(self, att: Attended) -> torch.Tensor:
-        """Logits (..., N, A, Z) when every neighbour takes action b, for each of the A actions b.
 
-        Rows without a valid neighbour get the logits of a neighbour taking b at the agent's own
-        position; callers ignore them (their category does not depend on anyone's action).
-        """
-        base = att.base.unsqueeze(-2)  # (..., N, 1, hidden)
-        return self.out[2](torch.relu_(base + self.per_action()))
+def candidate_actions(neighbour_lazy: torch.Tensor, n_actions: int) -> torch.Tensor:
+    """The joint neighbour actions the z* search of Eq. 10 tries, (..., N, 1 + A K, K) long.
+
+    neighbour_lazy (..., N, K): each neighbour's lazy action a_l^j (nearest neighbour first).
+    Candidate 0: every neighbour lazy. Then, for each action b and each m = 1..K: the m nearest
+    neighbours take b and the rest stay lazy. With b cooperative these are "exactly m others
+    cooperate" for every m, so the pivotal case (m = k - 1, where agent i's own cooperation decides)
+    is searched as well as "all others cooperate" (where cooperating may be free riding).
+    """
+    k = neighbour_lazy.shape[-1]
+    prefix = torch.arange(k).unsqueeze(0) < torch.arange(1, k + 1).unsqueeze(1)  # (m, K): slot < m
+    b = torch.arange(n_actions).view(n_actions, 1, 1)  # (A, 1, 1)
+    lazy = neighbour_lazy.unsqueeze(-2).unsqueeze(-2)  # (..., N, 1, 1, K)
+    sets = torch.where(prefix, b, lazy).flatten(-3, -2)  # (..., N, A K, K)
+    return torch.cat([neighbour_lazy.unsqueeze(-2), sets], -2)
+
+
+class CollHead(nn.Module):
+    """Q_coll(tau_i, z, a) on the critic trunk's features: z is an input of one shared network
+    (its one-hot enters the hidden layer, as in the reference code's [features, onehot(z)]), so what
+    an action is worth is shared across categories instead of relearned per (z, a).
+
+    h = relu(W_f feat + U z + b), Q_coll = W_o h + b_o. :meth:`all` evaluates every category in one
+    batched pass (the z* search); :meth:`forward` one category per row (the TD terms).
+    """
+
+    def __init__(self, feat_dim: int, z_dim: int, n_actions: int, hidden: int = 64):
+        super().__init__()
+        self.feat = nn.Linear(feat_dim, hidden)
+        self.z_in = nn.Parameter(torch.empty(z_dim, hidden))  # U's columns, one per category
+        nn.init.uniform_(self.z_in, -(feat_dim + z_dim) ** -0.5, (feat_dim + z_dim) ** -0.5)
+        self.out = nn.Linear(hidden, n_actions)
+
+    def forward(self, feat: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        """feat (..., F), z (...) long -> Q_coll (..., A) at that category."""
+        return self.out(torch.relu(self.feat(feat) + self.z_in[z]))
+
+    def all(self, feat: torch.Tensor) -> torch.Tensor:
+        """feat (..., F) -> Q_coll (..., Z, A) for every category."""
+        return self.out(torch.relu(self.feat(feat).unsqueeze(-2) + self.z_in))
 
 
 def straight_through(logits: torch.Tensor, generator: torch.Generator | None = None):
