@@ -188,7 +188,7 @@ def test_encoder_binds_actions_to_neighbours():
             act = torch.tensor([[b1, b2]])
             # written out: e_j = W_r [rel, |rel|] + b + E onehot(a_j); w = softmax(q . W_k e_j / sqrt(d))
             feats = torch.cat([rel, rel.norm(dim=-1, keepdim=True)], -1)
-            e = enc.embed_rel(feats) + enc.embed_act(torch.nn.functional.one_hot(act, 3).float())
+            e = enc.embed_rel(feats) + torch.nn.functional.one_hot(act, 3).float() @ enc.embed_act.weight
             score = (enc.query(obs).unsqueeze(-2) * enc.key(e)).sum(-1) * enc.scale
             w = torch.softmax(score, -1)
             expected = enc.out((w.unsqueeze(-1) * e).sum(-2))

@@ -59,6 +59,10 @@ class AVGMConfig(StrictModel):
         "candidates", description="categories z* may take: those the encoder emits for this "
         "observation for the candidate neighbour actions (all lazy; the m nearest take b, the rest "
         "lazy) and the replayed one, or every category emitted recently anywhere (usage)")
+    z_star: Literal["value", "marginal"] = Field(
+        "value", description="which candidate category is z*: the one holding the largest Q_coll(z, a) "
+        "(Eq. 10), or the one where the agent's own action changes Q_coll most, max_a Q_coll(z, a) - "
+        "Q_coll(z, a_l) (marginal)")
     sample_z: bool = Field(False, description="train the encoder on sampled categories z ~ f(u^-) "
                            "(Gumbel straight-through) instead of the argmax (straight-through, as the "
                            "reference code); the critic always gets the argmax")
@@ -69,6 +73,14 @@ class AVGMConfig(StrictModel):
     coll_td: bool = Field(
         False, description="also an independent TD loss on Q_coll(z, a) (team reward) where M_i > 0 "
         "(false: the paper, where Q_coll learns only through the mixer)")
+    encoder_target: Literal["sum", "sum_and_each"] = Field(
+        "sum", description="what trains the encoder: Eq. 12, sum_i p_r(o_i, z_i, a_i) = r_t (the paper); "
+        "sum_and_each: also a second head predicting r_t from each agent's (o_i, z_i, a_i) alone, so that z_i "
+        "must carry what the others' actions do to the reward (the sum alone can be fitted with fewer "
+        "categories by shifting shares between agents)")
+    critic_trains_encoder: bool = Field(
+        False, description="let the TD loss's gradient reach the encoder through the straight-through "
+        "category (false: the encoder learns from Eq. 12 only, as in the paper and the reference code)")
     z_usage_decay: float = Field(0.99, gt=0, lt=1, description="EMA decay of category usage")
     z_min_usage: float = Field(1e-3, ge=0, description="categories used less are left out of z*")
 
@@ -93,7 +105,11 @@ class AVGMLearner(Learner):
         self.actor = self.nets["policy"]
         self.add_optimiser("critic", "critic", "coll_head", "mixer")
         self.add_optimiser("policy", "policy")
-        self.add_optimiser("encoder", "encoder", "reward_model")
+        encoder_nets = ["encoder", "reward_model"]
+        if c.encoder_target == "sum_and_each":
+            self.nets["team_reward_model"] = RewardModel(self.in_dim, self.z, self.n_actions, self.mcfg.hidden)
+            encoder_nets.append("team_reward_model")
+        self.add_optimiser("encoder", *encoder_nets)
         self.coop = torch.tensor(self.info.cooperative_actions)
         self.z_usage = torch.zeros(self.z)  # EMA of how often each category is emitted
         self.usage_steps = 0  # for the EMA's bias correction
@@ -150,9 +166,10 @@ class AVGMLearner(Learner):
     def search(self, coll: torch.Tensor, lazy: torch.Tensor, att: Attended, idx: torch.Tensor,
                z_replayed: torch.Tensor | None = None):
         """Greedy marginal contribution phi* (..., N, A) and z* (..., N) with the configured search."""
+        by = self.cfg.avgm.z_star
         if self.cfg.avgm.z_search == "usage":
-            return greedy_marginal(coll, lazy, self.allowed())
-        return greedy_marginal(coll, lazy, candidates=self.candidate_categories(att, idx, lazy, z_replayed))
+            return greedy_marginal(coll, lazy, self.allowed(), by=by)
+        return greedy_marginal(coll, lazy, candidates=self.candidate_categories(att, idx, lazy, z_replayed), by=by)
 
     @torch.no_grad()
     def explain(self, obs: torch.Tensor, hidden: torch.Tensor | None, visible: torch.Tensor | None = None,
@@ -170,7 +187,7 @@ class AVGMLearner(Learner):
         coll, alone = self.critic_values("", x)
         lazy = alone.argmax(-1)
         if visible is None or relative is None or c.z_search == "usage":
-            phi, z_star = greedy_marginal(coll, lazy, self.allowed())
+            phi, z_star = greedy_marginal(coll, lazy, self.allowed(), by=c.z_star)
         else:
             vis, rel = visible.unsqueeze(1), relative.unsqueeze(1)
             mode = "all" if c.neighbours == "all" else "visible"
@@ -196,12 +213,16 @@ class AVGMLearner(Learner):
         z_st, z_idx = self.categories(logits)
         p_r = self.nets["reward_model"](x[:, :-1], z_st, a)  # (B, T, N)
         enc_loss = self.masked_mean((p_r.sum(-1) - batch.reward) ** 2, mask)
+        if c.encoder_target == "sum_and_each":  # every agent predicts r_t from its own view and z_i
+            each = self.nets["team_reward_model"](x[:, :-1], z_st, a)
+            enc_loss = enc_loss + self.masked_mean((each - batch.reward.unsqueeze(-1)) ** 2, mask)
 
         # critic: Q_c -> QMIX -> TD (Eq. 6, 7); z enters without gradient
         feat, _ = self.nets["critic"].features(x[:, :-1])  # (B, T, N, F)
         alone_t = self.nets["critic"].out(feat)  # (B, T, N, A)
         q_alone = self.gather(alone_t, a)
-        q_coll = self.gather(self.nets["coll_head"](feat, z_idx), a)
+        # z enters without gradient (the reference code) unless the critic also trains the encoder
+        q_coll = self.gather(self.nets["coll_head"](feat, z_st if c.critic_trains_encoder else z_idx), a)
         q_c = torch.where(team[:, :-1], q_coll, q_alone)
         q_tot = self.nets["mixer"](q_c, batch.state[:, :-1])
         qp_all, _ = self.nets["policy"](x)  # (B, T+1, N, A)

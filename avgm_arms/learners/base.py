@@ -143,8 +143,9 @@ class Learner:
     def step_all(self, losses: dict[str, torch.Tensor]) -> dict[str, float]:
         """One step of each named optimiser on its loss, from a single backward pass.
 
-        The losses must touch disjoint parameter sets (each optimiser's), so backpropagating their
-        sum gives every parameter exactly its own loss's gradient; each group is clipped on its own.
+        Backpropagating the sum gives every parameter the gradient of every loss that reaches it
+        (normally only its own optimiser's; AVGM's ``critic_trains_encoder`` lets the TD loss reach the
+        encoder on purpose); each group is clipped on its own.
         Returns the pre-clip gradient norm of each group.
         """
         for name in losses:

@@ -87,7 +87,7 @@ class ActionEncoder(nn.Module):
     """z_i = f(u_i^-): attention over the neighbours' (relative features, action), queried from
     agent i's own observation (not its action), to the logits of Z categories.
 
-    Neighbour j is embedded from where it is and what it does, e_j = W_r [rel_j, |rel_j|] + b + E a_j
+    Neighbour j is embedded from where it is and what it does, e_j = W_r [rel_j, |rel_j|] + b + E[a_j]
     (a linear map of [rel_j, |rel_j|, onehot(a_j)]); its weight w_j = softmax_j(q_i . W_k e_j / sqrt(d))
     with q_i = MLP(o_i); logits = MLP(sum_j w_j e_j). So which neighbour does what shapes both its
     weight and its value: swapping two neighbours' actions changes the category. An agent with no
@@ -105,7 +105,10 @@ class ActionEncoder(nn.Module):
         self.query = MLP([obs_dim, hidden, embed])
         self.key = nn.Linear(embed, embed, bias=False)
         self.embed_rel = nn.Linear(rel_dim + 1, embed)
-        self.embed_act = nn.Linear(n_actions, embed, bias=False)
+        # an action's embedding (E onehot(a)) as a lookup table with the usual N(0, 1) init: with the
+        # one-hot Linear's init (about 1/sqrt(A)) the untrained encoder gave ~2 categories for any set
+        # of neighbour actions, and the reward model's loss had no reason to split them later
+        self.embed_act = nn.Embedding(n_actions, embed)
         self.out = MLP([embed, hidden, z_dim])
 
     def attend(self, obs, rel, valid) -> Attended:
@@ -120,7 +123,7 @@ class ActionEncoder(nn.Module):
         rel_e = self.embed_rel(feats)  # (..., N, K, E)
         q_k = self.query(obs) @ self.key.weight * self.scale  # (..., N, E): score_j = q . W_k e_j = q_k . e_j
         s_rel = (rel_e * q_k.unsqueeze(-2)).sum(-1).masked_fill(blocked, float("-inf"))
-        s_act = q_k @ self.embed_act.weight  # (..., N, A)
+        s_act = q_k @ self.embed_act.weight.T  # (..., N, A)
         rel_h = rel_e @ self.out[0].weight.T  # (..., N, K, H), the first output layer without its bias
         return Attended(s_rel, s_act, rel_h, valid)
 
@@ -136,7 +139,7 @@ class ActionEncoder(nn.Module):
         w = torch.softmax(score, -1)
         # sum_j w_j (W_1 e_j): positions by a small matmul, actions as a weighted histogram (no one-hots)
         hist = w.new_zeros(*act.shape[:-1], self.n_actions).scatter_add(-1, act, w * valid)
-        pre = w @ att.rel_h + hist @ (self.embed_act.weight.T @ self.out[0].weight.T) + self.out[0].bias
+        pre = w @ att.rel_h + hist @ (self.embed_act.weight @ self.out[0].weight.T) + self.out[0].bias
         z = self.out[2](pre.relu())  # (..., N, C, Z)
         return z.squeeze(-2) if single else z
 
@@ -180,8 +183,10 @@ class CollHead(nn.Module):
         self.out = nn.Linear(hidden, n_actions)
 
     def forward(self, feat: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
-        """feat (..., F), z (...) long -> Q_coll (..., A) at that category."""
-        return self.out(torch.relu(self.feat(feat) + self.z_in[z]))
+        """feat (..., F), z (...) long, or a one-hot (..., Z) float (then differentiable in z, e.g. the
+        straight-through one-hot) -> Q_coll (..., A) at that category."""
+        z_term = self.z_in[z] if z.dtype == torch.long else z @ self.z_in
+        return self.out(torch.relu(self.feat(feat) + z_term))
 
     def all(self, feat: torch.Tensor) -> torch.Tensor:
         """feat (..., F) -> Q_coll (..., Z, A) for every category."""
@@ -234,7 +239,7 @@ class RewardModel(nn.Module):
 
 
 def greedy_marginal(q_coll: torch.Tensor, lazy: torch.Tensor, allowed: torch.Tensor | None = None,
-                    candidates: torch.Tensor | None = None):
+                    candidates: torch.Tensor | None = None, by: str = "value"):
     """Greedy marginal contribution (Eq. 10), one batched evaluation over all Z categories.
 
     q_coll: (..., Z, A) Q_coll(tau, z, a) for every category and action.
@@ -243,21 +248,22 @@ def greedy_marginal(q_coll: torch.Tensor, lazy: torch.Tensor, allowed: torch.Ten
     of untrained inputs) by ``allowed``, (Z,) or (..., Z) bool, or by ``candidates``, (..., C)
     long category indices per row (repeats are harmless); neither allows all.
 
-    (z*, a*) = argmax_{z, a} Q_coll; phi*(a) = Q_coll(z*, a) - Q_coll(z*, a_l).
-    Returns ``phi`` (..., A) and ``z_star`` (...).
+    by="value" (Eq. 10): (z*, a*) = argmax_{z, a} Q_coll(z, a). by="marginal": z* = argmax_z max_a
+    [Q_coll(z, a) - Q_coll(z, a_l)], the category where agent i's own action matters most.
+    phi*(a) = Q_coll(z*, a) - Q_coll(z*, a_l). Returns ``phi`` (..., A) and ``z_star`` (...).
     """
     a = q_coll.shape[-1]
-    if candidates is not None:  # read only the candidates' rows of the table: (..., C, A)
-        q_cand = q_coll.gather(-2, candidates.unsqueeze(-1).expand(*candidates.shape, a))
-        pick = q_cand.amax(-1).argmax(-1, keepdim=True)  # (..., 1): max over a, then over z
-        z_star = candidates.gather(-1, pick).squeeze(-1)
-        q_z = q_cand.gather(-2, pick.unsqueeze(-1).expand(*pick.shape, a)).squeeze(-2)
-        return marginal(q_z, lazy), z_star
-    best = q_coll.amax(-1)  # (..., Z): max_a Q_coll(z, a), so the search runs over Z only
-    if allowed is not None:
-        best = best.masked_fill(~allowed, float("-inf"))
-    z_star = best.argmax(-1)
-    q_z = q_coll.gather(-2, z_star[..., None, None].expand(*z_star.shape, 1, a)).squeeze(-2)
+    if candidates is None:
+        candidates = torch.arange(q_coll.shape[-2]).expand(*q_coll.shape[:-2], -1)
+        if allowed is not None:  # a disallowed category is replaced by the first allowed one
+            first = allowed.float().argmax(-1, keepdim=True).expand_as(candidates)
+            candidates = torch.where(allowed.expand_as(candidates), candidates, first)
+    # only the candidates' rows of the table: (..., C, A)
+    q_cand = q_coll.gather(-2, candidates.unsqueeze(-1).expand(*candidates.shape, a))
+    score = marginal(q_cand, lazy.unsqueeze(-1).expand(candidates.shape)) if by == "marginal" else q_cand
+    pick = score.amax(-1).argmax(-1, keepdim=True)  # (..., 1): max over a, then over z
+    z_star = candidates.gather(-1, pick).squeeze(-1)
+    q_z = q_cand.gather(-2, pick.unsqueeze(-1).expand(*pick.shape, a)).squeeze(-2)
     return marginal(q_z, lazy), z_star
 
 
