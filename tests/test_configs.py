@@ -1,0 +1,27 @@
+"""Every shipped config resolves: run configs through the trainer's validation, every env section
+through its task's config."""
+
+from pathlib import Path
+
+import pytest
+
+from avgm_arms.config import load_yaml
+from avgm_arms.envs import env_config
+from avgm_arms.train import load_config
+
+CONFIGS = sorted(Path(__file__).resolve().parents[1].glob("configs/*.yaml"))
+
+
+@pytest.mark.parametrize("path", CONFIGS, ids=lambda p: p.name)
+def test_config_resolves(path):
+    data = load_yaml(path)
+    env_config(data["env"])
+    if "algo" in data:
+        cfg = load_config(path)
+        assert cfg.env["task"] == data["env"]["task"]
+
+
+def test_kofn_configs_have_k():
+    for name, n, k in [("matrix_k2of3", 3, 2), ("matrix_k3of4", 4, 3), ("matrix_k3of8", 8, 3), ("matrix_3agents", 3, None)]:
+        env = load_config(Path(__file__).resolve().parents[1] / "configs" / f"{name}.yaml").env
+        assert env["n_agents"] == n and env["min_cooperators"] == k
