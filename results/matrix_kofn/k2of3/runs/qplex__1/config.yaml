@@ -49,10 +49,12 @@ avgm:
   target_z: replayed
   policy_actions: taken
   z_search: candidates
+  z_star: value
   sample_z: false
   alone_td: team
   coll_td: false
   encoder_target: sum
+  critic_trains_encoder: false
   z_usage_decay: 0.99
   z_min_usage: 0.001
 wqmix:
