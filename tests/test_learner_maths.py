@@ -226,19 +226,21 @@ def test_greedy_marginal_pivotal_case():
     assert int(z_h) == 2 and phi_h[0] < phi[0]
 
 
-@pytest.mark.parametrize("visible_all", [True, False])
-def test_avgm_losses_by_hand(visible_all):
+@pytest.mark.parametrize("visible_all,z_search", [(True, "usage"), (False, "usage"), (True, "candidates"),
+                                                   (False, "candidates")])
+def test_avgm_losses_by_hand(visible_all, z_search):
     """AVGM's TD (Eqs. 6-7), policy (Eqs. 9-11) and encoder (Eq. 12) losses, recomputed with loops:
     Q_c = Q_coll(z_i, a_i) if M_i > 0 else Q_alone(a_i); y = r + gamma Q_tot^-(max_a Q_c^-(z', a)),
     z' from the replayed next actions; a_l = argmax Q_alone; (z*, a*) = argmax Q_coll over every
     category (z_search=usage before any update allows all); phi* = Q_coll(z*, a) - Q_coll(z*, a_l)."""
     inf = info(n=3, a=3)
-    lrn = learner("avgm", inf, avgm={"z_search": "usage", "policy_actions": "all", "z_dim": 5, "alone_td": "off"})
+    zd = 16
+    lrn = learner("avgm", inf, avgm={"z_search": z_search, "policy_actions": "all", "z_dim": zd, "alone_td": "off"})
     vis = torch.ones(2, 4, 3, 3, dtype=torch.bool)
     if not visible_all:
         vis[:, :, 0] = False  # agent 0 sees nobody: Q_alone for it (M_0 = 0)
         vis[1, 1] = False  # and nobody sees anyone at one step
-    b = batch(inf, seed=4, visible=vis)
+    b = batch(inf, seed=5, visible=vis)  # a batch where the replayed category sometimes wins the search
     nets = lrn.nets
     with torch.no_grad():
         feat, _ = nets["critic"].features(b.obs)
@@ -274,8 +276,22 @@ def test_avgm_losses_by_hand(visible_all):
                 if neighbours(bi, ti, i):
                     z = category(bi, ti, i, a)
                     q_c.append(nets["coll_head"](feat[bi, ti, i], torch.tensor(z))[a[i]])
-                    coll = torch.stack([nets["coll_head"](feat[bi, ti, i], torch.tensor(zz)) for zz in range(5)])
-                    z_star = int(coll.max(-1).values.argmax())
+                    coll = torch.stack([nets["coll_head"](feat[bi, ti, i], torch.tensor(zz)) for zz in range(zd)])
+                    lazy = int(alone.argmax())
+                    if z_search == "usage":  # every category (all allowed before the first update)
+                        cands = range(zd)
+                    else:  # the categories of: all neighbours lazy; the m nearest take b, the rest lazy; replayed
+                        lazies = [int(nets["critic"].out(feat[bi, ti, j]).argmax()) for j in range(n)]
+                        js = sorted(neighbours(bi, ti, i), key=lambda j: float(b.relative[bi, ti, i, j].norm()))
+                        sets = [list(lazies)]
+                        for act_b in range(inf.n_actions):
+                            for m_near in range(1, 3):
+                                acts = list(lazies)
+                                for j in js[:m_near]:
+                                    acts[j] = act_b
+                                sets.append(acts)
+                        cands = [category(bi, ti, i, torch.tensor(acts)) for acts in sets] + [z]
+                    z_star = max(cands, key=lambda zz: float(coll[zz].max()))
                     lazy = int(alone.argmax())
                     target = coll[z_star] - coll[z_star, lazy]
                 else:

@@ -35,8 +35,8 @@ from pydantic import Field
 from avgm_arms.config import StrictModel
 from avgm_arms.learners.base import Learner
 from avgm_arms.modules import ActionEncoder, RewardModel, greedy_marginal, make_mixer, select_neighbours
-from avgm_arms.modules.avgm import (Attended, CollHead, candidate_actions, marginal, neighbour_actions,
-                                    neighbour_relative, straight_through)
+from avgm_arms.modules.avgm import (Attended, CollHead, candidate_actions, greedy_over_candidates, marginal,
+                                    neighbour_actions, neighbour_relative, straight_through)
 
 
 class AVGMConfig(StrictModel):
@@ -163,13 +163,16 @@ class AVGMLearner(Learner):
         ok = usage > self.cfg.avgm.z_min_usage
         return ok if ok.any() else torch.ones_like(ok)
 
-    def search(self, coll: torch.Tensor, lazy: torch.Tensor, att: Attended, idx: torch.Tensor,
+    def search(self, feat: torch.Tensor, lazy: torch.Tensor, att: Attended, idx: torch.Tensor,
                z_replayed: torch.Tensor | None = None):
-        """Greedy marginal contribution phi* (..., N, A) and z* (..., N) with the configured search."""
-        by = self.cfg.avgm.z_star
+        """Greedy marginal contribution phi* (..., N, A) and z* (..., N) with the configured search,
+        from the critic trunk's features feat (..., N, F): Q_coll is evaluated only at the candidate
+        categories (every category for ``z_search=usage``)."""
+        by, head = self.cfg.avgm.z_star, self.nets["coll_head"]
         if self.cfg.avgm.z_search == "usage":
-            return greedy_marginal(coll, lazy, self.allowed(), by=by)
-        return greedy_marginal(coll, lazy, candidates=self.candidate_categories(att, idx, lazy, z_replayed), by=by)
+            return greedy_marginal(head.all(feat), lazy, self.allowed(), by=by)
+        cand = self.candidate_categories(att, idx, lazy, z_replayed)
+        return greedy_over_candidates(head.at(feat, cand), cand, lazy, by)
 
     @torch.no_grad()
     def explain(self, obs: torch.Tensor, hidden: torch.Tensor | None, visible: torch.Tensor | None = None,
@@ -192,7 +195,8 @@ class AVGMLearner(Learner):
             vis, rel = visible.unsqueeze(1), relative.unsqueeze(1)
             mode = "all" if c.neighbours == "all" else "visible"
             idx, valid, _ = select_neighbours(vis, rel, c.max_neighbours, mode)
-            phi, z_star = self.search(coll, lazy, self.attend(x, idx, valid, rel), idx)
+            feat, _ = self.nets["critic"].features(x)
+            phi, z_star = self.search(feat, lazy, self.attend(x, idx, valid, rel), idx)
         q_p, _ = self.nets["policy"](x, hidden)
         return {"q_p": q_p[:, 0], "phi": phi[:, 0], "z": z_star[:, 0]}
 
@@ -252,15 +256,15 @@ class AVGMLearner(Learner):
 
         # policy (Eq. 9-11): targets from the current critic, no gradient into it
         with torch.no_grad():
-            coll_t = self.nets["coll_head"].all(feat)  # (B, T, N, Z, A): every category, for z*
+            feat_d, head = feat.detach(), self.nets["coll_head"]
             alone_d = alone_t.detach()  # the policy's target where M_i = 0
             lazy = alone_d.argmax(-1)  # a_l (Eq. 9)
             if c.credit == "actual":
-                phi = marginal(self.at_z(coll_t, z_idx), lazy)
+                phi = marginal(head(feat_d, z_idx), lazy)
             else:
-                phi, z_star = self.search(coll_t, lazy, att[:, :-1].detach(), idx[:, :-1], z_idx)
+                phi, z_star = self.search(feat_d, lazy, att[:, :-1].detach(), idx[:, :-1], z_idx)
                 if c.credit == "none":
-                    phi = self.at_z(coll_t, z_star)
+                    phi = head(feat_d, z_star)
             target_p = torch.where(team[:, :-1].unsqueeze(-1), phi, alone_d)  # (B, T, N, A)
         qp = qp_all[:, :-1]
         if c.policy_actions == "taken":

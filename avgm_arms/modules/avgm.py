@@ -188,6 +188,10 @@ class CollHead(nn.Module):
         z_term = self.z_in[z] if z.dtype == torch.long else z @ self.z_in
         return self.out(torch.relu(self.feat(feat) + z_term))
 
+    def at(self, feat: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        """feat (..., F), z (..., C) long -> Q_coll (..., C, A) at C categories per row."""
+        return self.out(torch.relu(self.feat(feat).unsqueeze(-2) + self.z_in[z]))
+
     def all(self, feat: torch.Tensor) -> torch.Tensor:
         """feat (..., F) -> Q_coll (..., Z, A) for every category."""
         return self.out(torch.relu(self.feat(feat).unsqueeze(-2) + self.z_in))
@@ -260,6 +264,12 @@ def greedy_marginal(q_coll: torch.Tensor, lazy: torch.Tensor, allowed: torch.Ten
             candidates = torch.where(allowed.expand_as(candidates), candidates, first)
     # only the candidates' rows of the table: (..., C, A)
     q_cand = q_coll.gather(-2, candidates.unsqueeze(-1).expand(*candidates.shape, a))
+    return greedy_over_candidates(q_cand, candidates, lazy, by)
+
+
+def greedy_over_candidates(q_cand: torch.Tensor, candidates: torch.Tensor, lazy: torch.Tensor, by: str = "value"):
+    """:func:`greedy_marginal` on the candidates' rows q_cand (..., C, A) = Q_coll(candidates, a)."""
+    a = q_cand.shape[-1]
     score = marginal(q_cand, lazy.unsqueeze(-1).expand(candidates.shape)) if by == "marginal" else q_cand
     pick = score.amax(-1).argmax(-1, keepdim=True)  # (..., 1): max over a, then over z
     z_star = candidates.gather(-1, pick).squeeze(-1)
