@@ -28,5 +28,3 @@ train:
   eval_interval: 2000
   eval_episodes: 16
   checkpoint_interval: 4000
-avgm:
-  policy_actions: all  # Eq. 11 on every action: Q_p tracks phi* for the actions it does not take
