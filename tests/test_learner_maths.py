@@ -292,7 +292,6 @@ def test_avgm_losses_by_hand(visible_all, z_search):
                                 sets.append(acts)
                         cands = [category(bi, ti, i, torch.tensor(acts)) for acts in sets] + [z]
                     z_star = max(cands, key=lambda zz: float(coll[zz].max()))
-                    lazy = int(alone.argmax())
                     target = coll[z_star] - coll[z_star, lazy]
                 else:
                     q_c.append(alone[a[i]])
@@ -343,3 +342,21 @@ def test_avgm_lazy_action_is_the_argmax_of_q_alone():
     lazy = alone[:, 0].argmax(-1)
     assert (out["phi"].gather(-1, lazy[..., None]) == 0).all()
     assert not (alone[:, 0].argmin(-1) == lazy).all()
+
+
+def test_buffer_counts_successful_steps():
+    """buffer_success_steps: the steps stored with the env's success flag (matrix game: reward R)."""
+    import numpy as np
+
+    from avgm_arms import make_env
+    from avgm_arms.buffer import ReplayBuffer
+    from avgm_arms.runner import Runner
+
+    runner = Runner(lambda: make_env("matrix", n_agents=2, n_actions=2, penalty=0.5), 32)
+    lrn = learner("avgm", runner.info)
+    buf = ReplayBuffer(runner.info, 64)
+    data, _ = runner.run(lrn, 1.0, list(range(32)), torch.Generator().manual_seed(0))
+    buf.add(data)
+    wins = int((data["reward"][:, 0] == 1.0).sum())
+    assert 0 < wins < 32 and buf.success_steps() == wins
+    assert np.array_equal(data["success"][:, 0] == 1.0, data["reward"][:, 0] == 1.0)

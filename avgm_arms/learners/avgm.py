@@ -120,11 +120,6 @@ class AVGMLearner(Learner):
         feat, _ = self.nets[prefix + "critic"].features(x)
         return self.nets[prefix + "coll_head"].all(feat), self.nets[prefix + "critic"].out(feat)
 
-    @staticmethod
-    def at_z(q_coll: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
-        """q_coll (..., Z, A), z (...) long -> (..., A)."""
-        return q_coll.gather(-2, z[..., None, None].expand(*z.shape, 1, q_coll.shape[-1])).squeeze(-2)
-
     def attend(self, x, idx, valid, relative) -> Attended:
         """The encoder's attention for agents' inputs x (B, T, N, I) over their chosen neighbours."""
         return self.nets["encoder"].attend(x, neighbour_relative(idx, relative), valid)
@@ -187,15 +182,14 @@ class AVGMLearner(Learner):
         """
         c = self.cfg.avgm
         x = self.agent_inputs(obs).unsqueeze(1)  # (E, 1, N, I)
-        coll, alone = self.critic_values("", x)
-        lazy = alone.argmax(-1)
+        feat, _ = self.nets["critic"].features(x)
+        lazy = self.nets["critic"].out(feat).argmax(-1)
         if visible is None or relative is None or c.z_search == "usage":
-            phi, z_star = greedy_marginal(coll, lazy, self.allowed(), by=c.z_star)
+            phi, z_star = greedy_marginal(self.nets["coll_head"].all(feat), lazy, self.allowed(), by=c.z_star)
         else:
             vis, rel = visible.unsqueeze(1), relative.unsqueeze(1)
             mode = "all" if c.neighbours == "all" else "visible"
             idx, valid, _ = select_neighbours(vis, rel, c.max_neighbours, mode)
-            feat, _ = self.nets["critic"].features(x)
             phi, z_star = self.search(feat, lazy, self.attend(x, idx, valid, rel), idx)
         q_p, _ = self.nets["policy"](x, hidden)
         return {"q_p": q_p[:, 0], "phi": phi[:, 0], "z": z_star[:, 0]}
