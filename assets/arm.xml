@@ -3,7 +3,9 @@
   Local frame: x points from the arm's base toward the payload, z up. The scene builder
   (avgm_arms/envs/colift/scene.py) places N copies on a ring; nothing here depends on N.
   The arm's own weight is gravity-compensated (gravcomp), so the lift actuator's force limit
-  is all the arm can apply to the payload. Force limits of the lift actuator are set from config.
+  is all the arm can apply to the payload. Force limits of the lift actuator are set from config:
+  up to lift_force (20 N) upwards, at most press_force (1 N) downwards, so a pad that rests on a
+  handle without lifting cannot hold the payload down (the values below are those defaults).
 -->
 <mujoco model="arm">
   <default>
@@ -40,7 +42,7 @@
   </worldbody>
   <actuator>
     <position name="yaw" joint="yaw" kp="40" kv="4" forcerange="-8 8" ctrlrange="-0.6 0.6"/>
-    <position name="lift" joint="lift" kp="1500" kv="40" forcerange="-20 20" ctrlrange="0 0.45"/>
+    <position name="lift" joint="lift" kp="1500" kv="40" forcerange="-1 20" ctrlrange="0 0.45"/>
     <position name="reach" joint="reach" kp="600" kv="40" forcerange="-20 20" ctrlrange="0 0.7"/>
     <adhesion name="suction" body="gripper" ctrlrange="0 1" gain="200"/>
   </actuator>

@@ -5,11 +5,13 @@ import numpy as np
 import pytest
 
 from avgm_arms import make_env
+from avgm_arms.config import ConfigError
 from avgm_arms.envs.base import PhysicsError
 from avgm_arms.envs.colift.scene import tip_lever
-from conftest import IDLE, play, spread
+from conftest import IDLE, play, play_reached, spread
 
 CASES = [(2, 2), (3, 2), (3, 3), (4, 3)]
+ALL_PAIRS = [(n, k) for n in range(2, 9) for k in range(2, min(n, 5) + 1)]  # every supported (n_arms, k)
 
 
 @pytest.mark.parametrize("n,k", CASES)
@@ -109,3 +111,54 @@ def test_instability_is_reported_not_observed():
     env.physics.data.qvel[:] = 1e12
     with pytest.raises(PhysicsError):
         env.step({a: IDLE for a in env.possible_agents})
+
+
+@pytest.mark.parametrize("others", ["handle", "reaching", "released", "never"])
+@pytest.mark.parametrize("n,k", ALL_PAIRS)
+def test_k_of_n_whatever_the_others_do(n, k, others):
+    """k lifters succeed and k-1 fail and pay, the other arms on their handles (idle or reaching) or retracted."""
+    env = make_env("colift", n_arms=n, min_lifters=k)
+    for count in (k, k - 1):
+        lifters = spread(n, count)
+        ret, infos, terms, at_lift = play_reached(env, lifters, others, lift_steps=3)
+        idle = np.setdiff1d(np.arange(n), lifters)
+        assert at_lift[lifters].all(), (n, k, count)
+        assert at_lift[idle].all() if others in ("handle", "reaching") else not at_lift[idle].any(), (n, k, count)
+        if count == k:
+            assert terms[-1] and infos[-1]["arm_0"]["success"], (n, k, others)
+            assert ret > 0, (n, k, others, ret)
+        else:
+            assert not any(terms), (n, k, others)
+            assert max(i["arm_0"]["payload_lift"] for i in infos) < 0.01
+            assert ret < 0, (n, k, others, ret)
+
+
+@pytest.mark.parametrize("n,k", CASES)
+def test_held_out_k_of_n_with_every_arm_on_its_handle(n, k):
+    """The issue's held-out check, over four seeds: every arm reached, k lift (any k), the rest idle."""
+    env = make_env("colift", n_arms=n, min_lifters=k)
+    for seed in range(4):
+        for lifters in (spread(n, k), list(range(n - k, n))):
+            _, _, terms, at_lift = play_reached(env, lifters, "handle", lift_steps=3, seed=seed)
+            assert at_lift.all() and terms[-1], (n, k, seed, lifters)
+        _, infos, terms, _ = play_reached(env, spread(n, k - 1), "handle", lift_steps=3, seed=seed)
+        assert not any(terms) and max(i["arm_0"]["payload_lift"] for i in infos) < 0.01, (n, k, seed)
+
+
+@pytest.mark.parametrize("n,k", [(3, 2), (8, 2), (8, 5)])
+def test_an_arm_on_its_handle_that_does_not_lift_presses_lightly_and_costs_about_nothing(n, k):
+    """The lift drive pushes down with at most press_force; idling on a handle costs about 0."""
+    env = make_env("colift", n_arms=n, min_lifters=k)
+    m, ph = env.physics.model, env.physics
+    assert np.allclose(m.actuator_forcerange[ph.act_ids[:, 1]], [-env.cfg.press_force, env.cfg.lift_force])
+    assert (n - k) * env.cfg.press_force < env.cfg.weight_margin * env.cfg.lift_force
+    lifters = spread(n, k)
+    _, infos, terms, _ = play_reached(env, lifters, "handle", lift_steps=1)
+    assert terms == [True]
+    for i in np.setdiff1d(np.arange(n), lifters):
+        assert infos[0][f"arm_{i}"]["energy"] < 0.01 * env.cfg.penalty
+
+
+def test_press_force_that_could_hold_the_payload_down_is_refused():
+    with pytest.raises(ConfigError, match="press_force"):
+        make_env("colift", n_arms=8, min_lifters=2, press_force=2.0)

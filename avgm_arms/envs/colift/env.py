@@ -39,6 +39,8 @@ class Config(StrictModel):
     timestep: float = pydantic.Field(0.004, gt=0, le=0.004, description="physics timestep (s)")
     lift_force: float = pydantic.Field(20.0, gt=0, description="force limit of each arm's lift actuator (N)")
     weight_margin: float = pydantic.Field(0.5, gt=0, lt=1, description="payload weight = (k - margin) * lift_force")
+    press_force: float = pydantic.Field(
+        1.0, gt=0, description="most force (N) a lift drive pushes down with: a pad on a handle presses at most this")
     view_radius: float = pydantic.Field(0.35, gt=0, description="an arm sees grippers within this distance (m)")
     max_neighbours: int = pydantic.Field(3, ge=1, description="nearest visible arms in the observation")
     init_noise: float = pydantic.Field(0.01, ge=0, le=0.03, description="payload position jitter at reset (m)")
@@ -48,6 +50,11 @@ class Config(StrictModel):
     def _k_fits(self):
         if self.min_lifters > self.n_arms:
             raise ValueError(f"min_lifters ({self.min_lifters}) must not exceed n_arms ({self.n_arms})")
+        pressing = (self.n_arms - self.min_lifters) * self.press_force
+        if pressing >= self.weight_margin * self.lift_force:
+            raise ValueError(
+                f"(n_arms - min_lifters) * press_force = {pressing:g} N must be under weight_margin * lift_force "
+                f"= {self.weight_margin * self.lift_force:g} N, or the arms that do not lift could hold the payload down")
         return self
 
 
@@ -59,7 +66,7 @@ class Env(TeamEnv):
     def __init__(self, cfg: Config):
         self.cfg = cfg
         n, k = cfg.n_arms, cfg.min_lifters
-        self.physics = ColiftPhysics(n, cfg.lift_force, k, cfg.weight_margin, cfg.timestep)
+        self.physics = ColiftPhysics(n, cfg.lift_force, k, cfg.weight_margin, cfg.timestep, cfg.press_force)
         n_act = len(ctl.ACTIONS)
         obs_dim = 3 + 3 + 3 + 1 + 1 + n_act + 3 + cfg.max_neighbours * NEIGHBOUR_FEATURES
         state_dim = 11 + n * (8 + n_act)

@@ -10,6 +10,12 @@ payload's handle template is copied to every arm's angle. Two quantities are der
   pulling up at handles of radius r_h tip it when (k-1) F r_b + c F r_h > W r_b, where c is the length
   of the sum of their unit direction vectors (worst case: adjacent arms). With W = (k - m) F this needs
   r_b > c r_h / (1 - m); we keep a factor ``TIP_SAFETY`` above that.
+
+The lift drive is asymmetric: it pulls up with up to ``lift_force`` but pushes down with at most
+``press_force`` (a small fraction of it). The arm is gravity-compensated, so that is enough to move
+the pad down, and an arm that is not lifting (idle, reaching, pad resting on its handle) cannot hold
+the payload down with more than ``press_force``: k lifters keep ``weight_margin * lift_force -
+(n_arms - k) * press_force > 0`` to spare (the env config checks it).
 """
 
 from __future__ import annotations
@@ -51,7 +57,8 @@ class SceneSpec:
     arm_angles: np.ndarray  # (N,) heading of each arm's base, radians
     payload_mass: float
     payload_weight: float
-    lift_force: float  # per-arm force limit of the lift actuator, N
+    lift_force: float  # per-arm force limit of the lift actuator, upwards, N
+    press_force: float  # per-arm force limit of the lift actuator, downwards, N
     force_limits: np.ndarray  # (3,) force limits of yaw, lift, reach
     gripper_offset: float  # radial distance from turret axis to gripper at reach = 0
     turret_height: float  # gripper height above the base at lift = 0
@@ -63,6 +70,7 @@ def _yaw_quat(angle: float) -> list[float]:
 
 def build_scene(
     n_arms: int, lift_force: float, min_lifters: int, weight_margin: float, timestep: float,
+    press_force: float,
 ) -> tuple[mujoco.MjModel, SceneSpec]:
     """Compile the N-arm scene. Returns the model and the geometry the controllers use."""
     # The payload model is the root of the scene; floor and arms are added around it.
@@ -103,7 +111,7 @@ def build_scene(
 
     for i, a in enumerate(angles):
         arm = mujoco.MjSpec.from_file(str(ASSETS / "arm.xml"))
-        arm.actuator("lift").forcerange = [-lift_force, lift_force]
+        arm.actuator("lift").forcerange = [-press_force, lift_force]
         frame = world.add_frame(pos=[ring_radius * np.cos(a), ring_radius * np.sin(a), 0],
                                 quat=_yaw_quat(a + np.pi))
         scene.attach(arm, prefix=f"arm_{i}/", frame=frame)
@@ -123,7 +131,7 @@ def build_scene(
     limits[1] = lift_force
     spec = SceneSpec(
         n_arms=n_arms, ring_radius=ring_radius, drum_radius=r_b, arm_angles=angles, payload_mass=payload_mass,
-        payload_weight=payload_weight, lift_force=lift_force, force_limits=limits,
+        payload_weight=payload_weight, lift_force=lift_force, press_force=press_force, force_limits=limits,
         gripper_offset=float(arm0.body("gripper").pos[0]),
         turret_height=float(arm0.body("turret").pos[2]),
     )
