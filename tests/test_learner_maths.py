@@ -12,7 +12,7 @@ from avgm_arms.envs.base import EnvInfo
 from avgm_arms.learners import ALGOS, AVGMLearner
 from avgm_arms.learners.base import Learner
 from avgm_arms.modules import ActionEncoder, greedy_marginal
-from avgm_arms.modules.avgm import candidate_actions
+from avgm_arms.modules.avgm import Attended, candidate_actions
 from avgm_arms.train import resolve_config
 
 GAMMA = 0.9
@@ -208,6 +208,30 @@ def test_encoder_binds_actions_to_neighbours():
     torch.testing.assert_close(enc(obs, rel, torch.tensor([[0, 0]]), none), enc(obs, rel, torch.tensor([[2, 1]]), none))
 
 
+def test_sigmoid_pool_counts_where_softmax_attention_cannot():
+    """Three neighbours, one action (0, 'cooperate') scored far above the rest. Softmax attention puts
+    all the weight on the cooperators, so one, two or three of them pool to the same vector (the
+    same logits); sigmoid gates sum them, so the count survives. The gated sum written out too."""
+    torch.manual_seed(0)
+    obs, rel = torch.randn(1, 5), torch.zeros(1, 3, 2)
+    valid = torch.ones(1, 3, dtype=torch.bool)
+    acts = torch.tensor([[[0, 1, 1], [0, 0, 1], [0, 0, 0]]])  # 1, 2, 3 cooperators
+    for pool in ("softmax", "sigmoid"):
+        enc = ActionEncoder(5, 2, 3, z_dim=8, embed=6, hidden=10, pool=pool)
+        att = enc.attend(obs, rel, valid)
+        att = Attended(att.s_rel, att.s_act + torch.tensor([60.0, 0.0, 0.0]), att.rel_h, att.valid)
+        lg = enc.logits(att, acts)[0]  # (3 counts, Z)
+        if pool == "softmax":
+            torch.testing.assert_close(lg[0], lg[1]), torch.testing.assert_close(lg[1], lg[2])
+        else:
+            assert not torch.allclose(lg[0], lg[1], atol=1e-3) and not torch.allclose(lg[1], lg[2], atol=1e-3)
+            e = enc.embed_rel(torch.zeros(1, 3, 3)) + enc.embed_act(acts[0, 1])  # two cooperators
+            w = torch.sigmoid(att.s_rel[0] + att.s_act[0, acts[0, 1]])
+            torch.testing.assert_close(lg[1], enc.out((w.unsqueeze(-1) * e).sum(-2))[0])
+    with pytest.raises(ValueError, match="softmax, sigmoid"):
+        ActionEncoder(5, 2, 3, pool="max")
+
+
 def test_greedy_marginal_pivotal_case():
     """k = 2 of N = 3: agent i's Q_coll per category 'how many of the two others cooperate'
     (0, 1, 2) as a VDN share of the team payoff would give it. Searching z* over the candidates
@@ -226,16 +250,23 @@ def test_greedy_marginal_pivotal_case():
     assert int(z_h) == 2 and phi_h[0] < phi[0]
 
 
-@pytest.mark.parametrize("visible_all,z_search", [(True, "usage"), (False, "usage"), (True, "candidates"),
-                                                   (False, "candidates")])
-def test_avgm_losses_by_hand(visible_all, z_search):
+@pytest.mark.parametrize("visible_all,z_search,output,mixer", [
+    (True, "usage", "categorical", "qmix"), (False, "usage", "categorical", "qmix"),
+    (True, "candidates", "categorical", "qmix"), (False, "candidates", "categorical", "qmix"),
+    (False, "candidates", "continuous", "qmix"), (False, "candidates", "categorical", "vdn"),
+    (True, "candidates", "continuous", "vdn")])
+def test_avgm_losses_by_hand(visible_all, z_search, output, mixer):
     """AVGM's TD (Eqs. 6-7), policy (Eqs. 9-11) and encoder (Eq. 12) losses, recomputed with loops:
     Q_c = Q_coll(z_i, a_i) if M_i > 0 else Q_alone(a_i); y = r + gamma Q_tot^-(max_a Q_c^-(z', a)),
     z' from the replayed next actions; a_l = argmax Q_alone; (z*, a*) = argmax Q_coll over every
-    category (z_search=usage before any update allows all); phi* = Q_coll(z*, a) - Q_coll(z*, a_l)."""
+    category (z_search=usage before any update allows all); phi* = Q_coll(z*, a) - Q_coll(z*, a_l).
+    With a continuous encoder output z is the code tanh(logits) and z* the best candidate's code;
+    with the VDN mixer Q_tot is the plain sum of the Q_c."""
     inf = info(n=3, a=3)
     zd = 16
-    lrn = learner("avgm", inf, avgm={"z_search": z_search, "policy_actions": "all", "z_dim": zd, "alone_td": "off"})
+    lrn = learner("avgm", inf, avgm={"z_search": z_search, "policy_actions": "all", "z_dim": zd, "alone_td": "off",
+                                     "encoder_output": output, "mixer": mixer})
+    continuous = output == "continuous"
     vis = torch.ones(2, 4, 3, 3, dtype=torch.bool)
     if not visible_all:
         vis[:, :, 0] = False  # agent 0 sees nobody: Q_alone for it (M_0 = 0)
@@ -262,7 +293,8 @@ def test_avgm_losses_by_hand(visible_all, z_search):
         for slot, j in enumerate(js):
             rel[0, slot], act[0, slot], valid[0, slot] = b.relative[bi, ti, i, j], acts[j], True
         with torch.no_grad():
-            return int(nets["encoder"](b.obs[bi, ti, i][None], rel, act, valid).argmax(-1))
+            logits = nets["encoder"](b.obs[bi, ti, i][None], rel, act, valid)[0]
+        return torch.tanh(logits) if continuous else int(logits.argmax(-1))
 
     td = torch.zeros(2, 3)
     pol = torch.zeros(2, 3, n, inf.n_actions)
@@ -275,8 +307,8 @@ def test_avgm_losses_by_hand(visible_all, z_search):
                 alone = nets["critic"].out(feat[bi, ti, i])
                 if neighbours(bi, ti, i):
                     z = category(bi, ti, i, a)
-                    q_c.append(nets["coll_head"](feat[bi, ti, i], torch.tensor(z))[a[i]])
-                    coll = torch.stack([nets["coll_head"](feat[bi, ti, i], torch.tensor(zz)) for zz in range(zd)])
+                    head = torch.no_grad()(lambda zz: nets["coll_head"](feat[bi, ti, i], torch.as_tensor(zz)))
+                    q_c.append(head(z)[a[i]])
                     lazy = int(alone.argmax())
                     if z_search == "usage":  # every category (all allowed before the first update)
                         cands = range(zd)
@@ -291,19 +323,22 @@ def test_avgm_losses_by_hand(visible_all, z_search):
                                     acts[j] = act_b
                                 sets.append(acts)
                         cands = [category(bi, ti, i, torch.tensor(acts)) for acts in sets] + [z]
-                    z_star = max(cands, key=lambda zz: float(coll[zz].max()))
-                    target = coll[z_star] - coll[z_star, lazy]
+                    z_star = max(cands, key=lambda zz: float(head(zz).max()))
+                    target = head(z_star) - head(z_star)[lazy]
                 else:
                     q_c.append(alone[a[i]])
                     target = alone
                 pol[bi, ti, i] = (qp[bi, ti, i] - target) ** 2
                 if neighbours(bi, ti + 1, i):
                     z_next = category(bi, ti + 1, i, nxt_acts)
-                    next_c.append(nets["target_coll_head"](t_feat[bi, ti + 1, i], torch.tensor(z_next)).max())
+                    next_c.append(nets["target_coll_head"](t_feat[bi, ti + 1, i], torch.as_tensor(z_next)).max())
                 else:
                     next_c.append(nets["target_critic"].out(t_feat[bi, ti + 1, i]).max())
-            q_tot = nets["mixer"](torch.stack(q_c)[None], b.state[bi, ti][None])
-            nxt = nets["target_mixer"](torch.stack(next_c)[None], b.state[bi, ti + 1][None])
+            if mixer == "vdn":
+                q_tot, nxt = torch.stack(q_c).sum(), torch.stack(next_c).sum()
+            else:
+                q_tot = nets["mixer"](torch.stack(q_c)[None], b.state[bi, ti][None])
+                nxt = nets["target_mixer"](torch.stack(next_c)[None], b.state[bi, ti + 1][None])
             y = b.reward[bi, ti] + GAMMA * (1 - b.terminated[bi, ti]) * nxt
             td[bi, ti] = float((q_tot - y) ** 2)
     stats = lrn.update(b)
@@ -311,10 +346,12 @@ def test_avgm_losses_by_hand(visible_all, z_search):
     assert stats["policy_loss"] == pytest.approx(masked(pol.mean(-1), b.mask), rel=1e-4)
 
 
-def test_avgm_encoder_loss_by_hand():
-    """Eq. 12: (sum_i p_r(o_i, z_i, a_i) - r_t)^2 over the real steps."""
+@pytest.mark.parametrize("output", ["categorical", "continuous"])
+def test_avgm_encoder_loss_by_hand(output):
+    """Eq. 12: (sum_i p_r(o_i, z_i, a_i) - r_t)^2 over the real steps; z_i the one-hot category or,
+    with a continuous encoder output, the code tanh(logits)."""
     inf = info(n=2, a=3)
-    lrn = learner("avgm", inf, avgm={"z_dim": 4})
+    lrn = learner("avgm", inf, avgm={"z_dim": 4, "encoder_output": output})
     b = batch(inf, seed=5)
     enc, rm = lrn.nets["encoder"], lrn.nets["reward_model"]
     err = torch.zeros(2, 3)
@@ -327,6 +364,8 @@ def test_avgm_encoder_loss_by_hand():
                     logits = enc(b.obs[bi, ti, i][None], b.relative[bi, ti, i, j].view(1, 1, 2),
                                  b.actions[bi, ti, j].view(1, 1), torch.ones(1, 1, dtype=torch.bool))
                     z = torch.nn.functional.one_hot(logits.argmax(-1), 4).float()
+                    if output == "continuous":
+                        z = torch.tanh(logits)
                     total += float(rm(b.obs[bi, ti, i][None], z, b.actions[bi, ti, i].view(1)))
                 err[bi, ti] = (total - b.reward[bi, ti]) ** 2
     assert lrn.update(b)["encoder_loss"] == pytest.approx(masked(err, b.mask), rel=1e-4)

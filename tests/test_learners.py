@@ -209,7 +209,7 @@ def test_critic_sees_the_argmax_category(sample_z):
     """The reward model trains on the straight-through one-hot (a Gumbel sample with sample_z);
     the critic always gets the argmax."""
     inf = info(n=2, a=4)
-    learner = AVGMLearner(inf, run_cfg(avgm={"z_dim": 16, "sample_z": sample_z}))
+    learner = AVGMLearner(inf, run_cfg(avgm={"z_dim": 16, "sample_z": sample_z, "encoder_output": "categorical"}))
     logits = torch.randn(200, 16, generator=torch.Generator().manual_seed(0)).requires_grad_()
     z_st, z_idx = learner.categories(logits)
     assert z_idx.equal(logits.argmax(-1))
@@ -247,7 +247,7 @@ def test_candidate_categories_are_what_the_encoder_emits():
     """z* may only take categories the encoder emits for this observation for the candidate
     neighbour actions (checked one candidate set at a time) and the replayed one."""
     inf = info(n=3, a=4)
-    learner = AVGMLearner(inf, run_cfg(avgm={"z_dim": 16}))
+    learner = AVGMLearner(inf, run_cfg(avgm={"z_dim": 16, "encoder_output": "categorical"}))
     batch = random_batch(inf, visible=torch.ones(4, 6, 3, 3, dtype=torch.bool))
     x = learner.agent_inputs(batch.obs[:, :-1])
     rel = batch.relative[:, :-1]
@@ -263,10 +263,42 @@ def test_candidate_categories_are_what_the_encoder_emits():
         assert cand[..., c].equal(z)
 
 
+def test_continuous_codes_and_their_search():
+    """With a continuous encoder output the candidates are codes tanh(logits) (B, T, N, C, Z), the
+    replayed code last, and z* is the code of the candidate holding the largest Q_coll; credit=none
+    trains Q_p toward Q_coll at that code."""
+    inf = info(n=3, a=4)
+    learner = AVGMLearner(inf, run_cfg(avgm={"z_dim": 6, "encoder_output": "continuous"}))
+    batch = random_batch(inf, visible=torch.ones(4, 6, 3, 3, dtype=torch.bool))
+    x = learner.agent_inputs(batch.obs[:, :-1])
+    rel = batch.relative[:, :-1]
+    idx, valid, _ = select_neighbours(batch.visible[:, :-1], rel, 4)
+    lazy = torch.randint(4, (4, 5, 3), generator=torch.Generator().manual_seed(0))
+    z_replayed = torch.tanh(learner.encode(x, idx, valid, rel, batch.actions))
+    att = learner.attend(x, idx, valid, rel)
+    cand = learner.candidate_categories(att, idx, lazy, z_replayed)
+    sets = candidate_actions(neighbour_actions(idx, lazy), 4)
+    assert cand.shape == (*sets.shape[:-2], sets.shape[-2] + 1, 6) and cand[..., -1, :].equal(z_replayed)
+    enc = learner.nets["encoder"]
+    torch.testing.assert_close(cand[..., 2, :], torch.tanh(enc(x, neighbour_relative(idx, rel), sets[..., 2, :], valid)))
+    with torch.no_grad():
+        feat, _ = learner.nets["critic"].features(x)
+        phi, z_star = learner.search(feat, lazy, att, idx, z_replayed)
+        head = learner.nets["coll_head"]
+        q = torch.stack([head(feat, cand[..., c, :]) for c in range(cand.shape[-2])], -2)  # (B, T, N, C, A)
+        best = q.amax(-1).argmax(-1)
+        expected = cand.gather(-2, best[..., None, None].expand(*best.shape, 1, 6)).squeeze(-2)
+        torch.testing.assert_close(z_star, expected)
+        q_best = head(feat, expected)
+        torch.testing.assert_close(phi, q_best - q_best.gather(-1, lazy.unsqueeze(-1)))
+    with pytest.raises(ValueError, match="z_search 'candidates'"):
+        run_cfg(avgm={"encoder_output": "continuous", "z_search": "usage"})
+
+
 def test_explain_searches_z_among_the_candidate_categories():
     """A recording's z* comes from the same candidate set as training's (without a replayed one)."""
     inf = info(n=3, a=4)
-    learner = AVGMLearner(inf, run_cfg(avgm={"z_dim": 16}))
+    learner = AVGMLearner(inf, run_cfg(avgm={"z_dim": 16, "encoder_output": "categorical"}))
     learner.update(random_batch(inf))
     g = torch.Generator().manual_seed(1)
     obs = torch.randn(5, 3, inf.obs_dim, generator=g)

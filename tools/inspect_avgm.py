@@ -1,6 +1,7 @@
 """Print an AVGM run's decision at each step of one greedy episode: what each agent sees, the
 categories its encoder emits for the candidate neighbour actions of the z* search (all lazy; the m
-nearest take b, the rest lazy), Q_p, Q_alone, Q_coll at those categories and the search's z*.
+nearest take b, the rest lazy), Q_p, Q_alone, Q_coll at those categories and the search's z*
+(with ``avgm.encoder_output=continuous``: Q_coll at each candidate set's code).
 
     .venv/bin/python tools/inspect_avgm.py RUN_DIR [--seed 0] [--steps 4] [--actions reach,grasp_lift]
 
@@ -50,6 +51,10 @@ def main() -> None:
             sets = candidate_actions(neighbour_actions(idx, lazy), len(names))[0, 0]  # (N, C, K)
             emitted = learner.candidate_categories(learner.attend(x, idx, valid, rel), idx, lazy)[0, 0]
             z_star = learner.explain(o, None, visible=vis[:, 0], relative=rel[:, 0])["z"][0]
+            feat, _ = learner.nets["critic"].features(x)
+            q_cand = learner.nets["coll_head"].at(feat, learner.candidate_categories(
+                learner.attend(x, idx, valid, rel), idx, lazy))[0, 0]  # (N, C, A)
+        continuous = emitted.dim() == 3  # codes (N, C, Z) rather than categories (N, C)
         act = q_p[0, 0].argmax(-1)
         if t < len(forced):
             act = torch.full_like(act, forced[t])
@@ -57,7 +62,14 @@ def main() -> None:
         for i, agent in enumerate(agents):
             sees = [agents[j] for j in np.flatnonzero(vis[0, 0, i])]
             print(f"  {agent} sees {sees or 'nobody'}  Q_p {fmt(q_p[0, 0, i])}  Q_alone {fmt(alone[0, 0, i])}")
-            if sees:
+            if sees and continuous:  # one code per candidate set: Q_coll at each
+                near = [agents[j] for j in idx[0, 0, i][valid[0, 0, i]]]
+                print(f"    Q_coll per neighbour actions ({', '.join(near)}, nearest first)")
+                for c in range(sets.shape[1]):
+                    star = "  <- z*" if torch.equal(emitted[i, c], z_star[i]) else ""
+                    label = "+".join(names[b] for b in sets[i, c][: len(near)])
+                    print(f"      {label:40s} {fmt(q_cand[i, c])}{star}")
+            elif sees:
                 near = [agents[j] for j in idx[0, 0, i][valid[0, 0, i]]]
                 cats = {"+".join(names[b] for b in sets[i, c][: len(near)]): int(emitted[i, c])
                         for c in range(sets.shape[1])}

@@ -2,7 +2,9 @@
 agents at one cargo (the appendix's schematic: agents above, left and right of it), then
 
   * the encoder's category z of the two other agents' actions, for every pair of their actions
-    (a 9 x 9 map per agent: does it tell "they lift" from "they move"?), and
+    (a 9 x 9 map per agent: does it tell "they lift" from "they move"?); with a continuous encoder
+    output (the default) the map shows the argmax of the code, the category a categorical encoder
+    with these logits would emit, and phi uses the code itself, and
   * agent i's marginal contribution phi(a) = Q_coll(z, a) - Q_coll(z, a_l) of lifting (attacking
     the cargo) and of staying, given that the others lift or that they stay.
 
@@ -50,6 +52,7 @@ def analyse(env, learner):
         att = learner.attend(x, idx, valid, rel)
         n, a = len(agents), len(names)
         zmap = np.zeros((n, a, a), int)
+        codes = {}  # what the critic sees: the category, or the continuous code
         for i in range(n):
             others = [j for j in range(n) if j != i]
             for b1 in range(a):
@@ -57,19 +60,24 @@ def analyse(env, learner):
                     joint = torch.full((1, 1, n), stay)
                     joint[0, 0, others[0]], joint[0, 0, others[1]] = b1, b2
                     acts = joint[0, 0][idx[0, 0, i]].view(1, 1, 1, -1)
-                    zmap[i, b1, b2] = int(learner.nets["encoder"].logits(att[:, :, i : i + 1], acts).argmax(-1))
+                    logits = learner.nets["encoder"].logits(att[:, :, i : i + 1], acts)[0, 0, 0]
+                    zmap[i, b1, b2] = int(logits.argmax(-1))
+                    codes[(i, b1, b2)] = learner.code(logits)
         phi = {}
         lazy = alone[0, 0].argmax(-1)
         for i in range(n):
             others = [j for j in range(n) if j != i]
             for cond in ("lift", "stay"):
                 cond_act = {j: (lift[j] if cond == "lift" else stay) for j in others}
-                z = zmap[i, cond_act[others[0]], cond_act[others[1]]]
-                q = coll[0, 0, i, z]
+                key = (i, cond_act[others[0]], cond_act[others[1]])
+                z = zmap[key]
+                feat, _ = learner.nets["critic"].features(x[0, 0, i])
+                q = learner.nets["coll_head"](feat, codes[key])
                 phi[(i, cond)] = {"lift": float(q[lift[i]] - q[lazy[i]]), "stay": float(q[stay] - q[lazy[i]]), "z": int(z)}
         out = learner.explain(o[:, 0], None, visible=vis[:, 0], relative=rel[:, 0])
     return {"zmap": zmap, "phi": phi, "names": names, "lazy": [names[int(v)] for v in lazy],
-            "greedy": [names[int(v)] for v in out["q_p"][0].argmax(-1)], "z_star": out["z"][0].tolist()}
+            "greedy": [names[int(v)] for v in out["q_p"][0].argmax(-1)],
+            "z_star": out["z"][0].argmax(-1).tolist() if out["z"].dim() == 3 else out["z"][0].tolist()}
 
 
 def main() -> None:

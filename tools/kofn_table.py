@@ -18,7 +18,9 @@ import matplotlib.pyplot as plt
 import numpy as np
 import yaml
 
-ALGOS = ("avgm", "vdn", "qmix", "ow_qmix", "qplex")
+#: run folders ``runs/ALGO__SEED``; ``avgm-paper-encoder``: AVGM with avgm.encoder_pool=softmax
+#: avgm.encoder_output=categorical (the paper's encoder)
+ALGOS = ("avgm", "avgm-paper-encoder", "vdn", "qmix", "ow_qmix", "qplex")
 
 
 def game_label(sweep: Path) -> str:

@@ -6,8 +6,11 @@ Networks (parameters shared across agents):
            z* search)
   mixer    QMIX mixer over Q_c (Eq. 7: Q_coll at the encoder's z_i when M_i > 0, else Q_alone)
   policy   Q_p(tau_i, a), the only network used to act (decentralised execution)
-  encoder  attention over the neighbours' (relative features, actions) -> z_i (straight-through
-           one-hot), trained with the reward model p_r only (Eq. 12)
+  encoder  attention over the neighbours' (relative features, actions) -> z_i, trained with the
+           reward model p_r only (Eq. 12). Two measured deviations by default (README table):
+           sigmoid gates instead of softmax weights (so that z_i can count cooperators), and z_i
+           the code tanh(logits) instead of a straight-through one-hot category
+           (``encoder_pool=softmax encoder_output=categorical`` is the paper's encoder)
 
 Losses per update (three RMSprop optimisers: critic + mixer, policy, encoder + reward model):
   L_e  (sum_i p_r(o_i, z_i, a_i) - r_t)^2                                        (Eq. 12)
@@ -18,7 +21,7 @@ Losses per update (three RMSprop optimisers: critic + mixer, policy, encoder + r
        a_l = argmax Q_alone is trained where agents always see each other
   L_p  (Q_p(tau, a) - phi*(tau, a))^2 where M_i > 0, (Q_p - Q_alone)^2 where M_i = 0  (Eq. 11)
        phi*(a) = Q_coll(z*, a) - Q_coll(z*, a_l), (z*, a*) = argmax_{z, a} Q_coll    (Eq. 10)
-       z* searched over the categories of candidate neighbour actions (:func:`candidate_actions`:
+       z* searched over the categories (codes) of candidate neighbour actions (:func:`candidate_actions`:
        all lazy, and "the m nearest take b, the rest lazy" for every b and m) and the replayed one
 
 Ablations (``avgm`` config section): ``credit`` greedy | actual (phi with the replayed z) | none
@@ -30,7 +33,7 @@ from __future__ import annotations
 from typing import Literal
 
 import torch
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from avgm_arms.config import StrictModel
 from avgm_arms.learners.base import Learner
@@ -81,8 +84,31 @@ class AVGMConfig(StrictModel):
     critic_trains_encoder: bool = Field(
         False, description="let the TD loss's gradient reach the encoder through the straight-through "
         "category (false: the encoder learns from Eq. 12 only, as in the paper and the reference code)")
+    encoder_pool: Literal["softmax", "sigmoid"] = Field(
+        "sigmoid", description="how the encoder weighs the neighbours: softmax attention (the paper; its "
+        "weighted mean cannot count: once cooperators draw all the weight, one, two or three of them give "
+        "the same pooled vector) or independent sigmoid gates, sum_j sigmoid(score_j) e_j, which can "
+        "(default: measured, the k-of-N matrix games with k >= 3 need it; README deviations table)")
+    mixer: Literal["qmix", "vdn"] = Field(
+        "qmix", description="the critic's mixer over Q_c: QMIX (the paper) or VDN, the sum, which is Eq. 4's "
+        "additive decomposition r_tot = sum_i r_team^i")
+    encoder_output: Literal["categorical", "continuous"] = Field(
+        "continuous", description="what the encoder hands the reward model and Q_coll: one of Z categories "
+        "(the paper: a straight-through one-hot of the argmax) or the Z-dimensional code tanh(logits) itself "
+        "(continuous: the z* search then runs over the codes of the candidate neighbour actions). Default "
+        "measured: trained by Eq. 12 through the straight-through argmax, the categories never split "
+        "'one other cooperates' from 'two do' (README deviations table)")
     z_usage_decay: float = Field(0.99, gt=0, lt=1, description="EMA decay of category usage")
     z_min_usage: float = Field(1e-3, ge=0, description="categories used less are left out of z*")
+
+
+    @model_validator(mode="after")
+    def _continuous_needs_candidates(self):
+        if self.encoder_output == "continuous" and self.z_search == "usage":
+            raise ValueError("encoder_output 'continuous' needs z_search 'candidates' (a code has no usage count)")
+        if self.encoder_output == "continuous" and self.sample_z:
+            raise ValueError("sample_z samples a category: it needs encoder_output 'categorical'")
+        return self
 
 
 class AVGMLearner(Learner):
@@ -95,11 +121,11 @@ class AVGMLearner(Learner):
         self.z = c.z_dim
         self.nets["critic"] = self.agent_net(self.n_actions)  # Q_alone head on the shared trunk
         self.nets["coll_head"] = CollHead(self.nets["critic"].feature_dim, self.z, self.n_actions, self.mcfg.hidden)
-        self.nets["mixer"] = make_mixer("qmix", self.n, self.info.state_dim, embed=self.mcfg.mixer_embed,
+        self.nets["mixer"] = make_mixer(c.mixer, self.n, self.info.state_dim, embed=self.mcfg.mixer_embed,
                                         hypernet_embed=self.mcfg.hypernet_embed)
         self.nets["policy"] = self.agent_net(self.n_actions)
         self.nets["encoder"] = ActionEncoder(self.in_dim, self.info.rel_dim, self.n_actions, self.z,
-                                             c.encoder_embed, self.mcfg.hidden)
+                                             c.encoder_embed, self.mcfg.hidden, pool=c.encoder_pool)
         self.nets["reward_model"] = RewardModel(self.in_dim, self.z, self.n_actions, self.mcfg.hidden)
         self.add_targets("critic", "coll_head", "mixer")
         self.actor = self.nets["policy"]
@@ -131,11 +157,22 @@ class AVGMLearner(Learner):
     def categories(self, logits: torch.Tensor):
         """The encoder's categories for logits (..., Z): the straight-through one-hot (..., Z) the
         reward model trains on, and the index (...) the critic sees. With ``sample_z`` the one-hot
-        is a Gumbel sample z ~ f(u^-), but the critic still sees the argmax."""
+        is a Gumbel sample z ~ f(u^-), but the critic still sees the argmax. With a continuous
+        encoder output both are the code tanh(logits) (..., Z), the critic's without gradient."""
+        if self.cfg.avgm.encoder_output == "continuous":
+            code = torch.tanh(logits)
+            return code, code.detach()
         z_st, z_idx = straight_through(logits, self.generator if self.cfg.avgm.sample_z else None)
         if self.cfg.avgm.sample_z:
             z_idx = logits.detach().max(-1).indices
         return z_st, z_idx
+
+    def code(self, logits: torch.Tensor) -> torch.Tensor:
+        """What the critic sees for logits (..., Z), without gradient: the category index (...) or,
+        for a continuous encoder output, the code (..., Z)."""
+        if self.cfg.avgm.encoder_output == "continuous":
+            return torch.tanh(logits.detach())
+        return logits.detach().max(-1).indices
 
     @torch.no_grad()
     def candidate_categories(self, att: Attended, idx: torch.Tensor, lazy: torch.Tensor,
@@ -147,8 +184,11 @@ class AVGMLearner(Learner):
         att: the encoder's attention for these agents; idx (..., N, K) their chosen neighbours.
         """
         acts = candidate_actions(neighbour_actions(idx, lazy), self.n_actions)  # (..., N, C, K)
-        z = self.nets["encoder"].logits(att, acts).max(-1).indices
-        return z if z_replayed is None else torch.cat([z, z_replayed.unsqueeze(-1)], -1)
+        z = self.code(self.nets["encoder"].logits(att, acts))  # (..., N, C) or codes (..., N, C, Z)
+        if z_replayed is None:
+            return z
+        dim = -2 if self.cfg.avgm.encoder_output == "continuous" else -1  # the candidates' axis
+        return torch.cat([z, z_replayed.unsqueeze(dim)], dim)
 
     def allowed(self) -> torch.Tensor:
         """(Z,) bool: the categories the encoder has recently emitted (all before the first update)."""
@@ -230,7 +270,7 @@ class AVGMLearner(Learner):
                 a_next = torch.cat([a[:, 1:], greedy_next[:, -1:]], 1)
             else:
                 a_next = greedy_next
-            z_next = encoder.logits(att[:, 1:].detach(), neighbour_actions(idx[:, 1:], a_next)).max(-1).indices
+            z_next = self.code(encoder.logits(att[:, 1:].detach(), neighbour_actions(idx[:, 1:], a_next)))
             t_feat, _ = self.nets["target_critic"].features(x)  # whole sequence: a GRU needs it
             t_feat = t_feat[:, 1:]
             t_alone_max = self.nets["target_critic"].out(t_feat).amax(-1)  # (B, T, N)
@@ -268,7 +308,8 @@ class AVGMLearner(Learner):
         policy_loss = self.masked_mean(p_err, mask)
 
         norm = self.step_all({"critic": critic_loss, "policy": policy_loss, "encoder": enc_loss})["critic"]
-        self.track_usage(z_idx, team[:, :-1], mask)
+        if c.encoder_output == "categorical":
+            self.track_usage(z_idx, team[:, :-1], mask)
         return {
             "td_loss": td_loss.item(),
             "alone_loss": alone_loss.item(),

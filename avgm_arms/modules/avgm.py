@@ -15,6 +15,7 @@ from torch.nn import functional as F
 from avgm_arms.modules.networks import MLP
 
 NEIGHBOURS = ("visible", "all", "half_visible")
+POOLS = ("softmax", "sigmoid")
 
 
 def select_neighbours(visible: torch.Tensor, relative: torch.Tensor, k: int, mode: str = "visible",
@@ -99,9 +100,11 @@ class ActionEncoder(nn.Module):
     """
 
     def __init__(self, obs_dim: int, rel_dim: int, n_actions: int, z_dim: int = 32, embed: int = 32,
-                 hidden: int = 64):
+                 hidden: int = 64, pool: str = "softmax"):
         super().__init__()
-        self.n_actions, self.scale = n_actions, embed ** -0.5
+        if pool not in POOLS:
+            raise ValueError(f"unknown encoder pool '{pool}'; valid: {', '.join(POOLS)}")
+        self.n_actions, self.scale, self.pool = n_actions, embed ** -0.5, pool
         self.query = MLP([obs_dim, hidden, embed])
         self.key = nn.Linear(embed, embed, bias=False)
         self.embed_rel = nn.Linear(rel_dim + 1, embed)
@@ -136,7 +139,7 @@ class ActionEncoder(nn.Module):
         valid = att.valid.unsqueeze(-2)  # (..., N, 1, K)
         s_act = att.s_act.unsqueeze(-2).expand(*act.shape[:-1], self.n_actions)  # (..., N, C, A)
         score = att.s_rel.unsqueeze(-2) + s_act.gather(-1, act) * valid  # (..., N, C, K)
-        w = torch.softmax(score, -1)
+        w = torch.softmax(score, -1) if self.pool == "softmax" else torch.sigmoid(score)
         # sum_j w_j (W_1 e_j): positions by a small matmul, actions as a weighted histogram (no one-hots)
         hist = w.new_zeros(*act.shape[:-1], self.n_actions).scatter_add(-1, act, w * valid)
         pre = w @ att.rel_h + hist @ (self.embed_act.weight @ self.out[0].weight.T) + self.out[0].bias
@@ -189,8 +192,10 @@ class CollHead(nn.Module):
         return self.out(torch.relu(self.feat(feat) + z_term))
 
     def at(self, feat: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
-        """feat (..., F), z (..., C) long -> Q_coll (..., C, A) at C categories per row."""
-        return self.out(torch.relu(self.feat(feat).unsqueeze(-2) + self.z_in[z]))
+        """feat (..., F), z (..., C) long or C codes (..., C, Z) float -> Q_coll (..., C, A) at C
+        categories (codes) per row."""
+        z_term = self.z_in[z] if z.dtype == torch.long else z @ self.z_in
+        return self.out(torch.relu(self.feat(feat).unsqueeze(-2) + z_term))
 
     def all(self, feat: torch.Tensor) -> torch.Tensor:
         """feat (..., F) -> Q_coll (..., Z, A) for every category."""
@@ -268,11 +273,15 @@ def greedy_marginal(q_coll: torch.Tensor, lazy: torch.Tensor, allowed: torch.Ten
 
 
 def greedy_over_candidates(q_cand: torch.Tensor, candidates: torch.Tensor, lazy: torch.Tensor, by: str = "value"):
-    """:func:`greedy_marginal` on the candidates' rows q_cand (..., C, A) = Q_coll(candidates, a)."""
+    """:func:`greedy_marginal` on the candidates' rows q_cand (..., C, A) = Q_coll(candidates, a);
+    candidates (..., C) category indices, or (..., C, Z) codes (then z* is a code (..., Z))."""
     a = q_cand.shape[-1]
-    score = marginal(q_cand, lazy.unsqueeze(-1).expand(candidates.shape)) if by == "marginal" else q_cand
+    score = marginal(q_cand, lazy.unsqueeze(-1).expand(q_cand.shape[:-1])) if by == "marginal" else q_cand
     pick = score.amax(-1).argmax(-1, keepdim=True)  # (..., 1): max over a, then over z
-    z_star = candidates.gather(-1, pick).squeeze(-1)
+    if candidates.dim() == q_cand.dim():  # codes
+        z_star = candidates.gather(-2, pick.unsqueeze(-1).expand(*pick.shape, candidates.shape[-1])).squeeze(-2)
+    else:
+        z_star = candidates.gather(-1, pick).squeeze(-1)
     q_z = q_cand.gather(-2, pick.unsqueeze(-1).expand(*pick.shape, a)).squeeze(-2)
     return marginal(q_z, lazy), z_star
 
