@@ -48,6 +48,7 @@ def analyse(env, learner):
     with torch.no_grad():
         x = learner.agent_inputs(o)
         coll, alone = learner.critic_values("", x)
+        feat, _ = learner.nets["critic"].features(x)
         idx, valid, _ = select_neighbours(vis, rel, learner.cfg.avgm.max_neighbours)
         att = learner.attend(x, idx, valid, rel)
         n, a = len(agents), len(names)
@@ -71,8 +72,7 @@ def analyse(env, learner):
                 cond_act = {j: (lift[j] if cond == "lift" else stay) for j in others}
                 key = (i, cond_act[others[0]], cond_act[others[1]])
                 z = zmap[key]
-                feat, _ = learner.nets["critic"].features(x[0, 0, i])
-                q = learner.nets["coll_head"](feat, codes[key])
+                q = learner.nets["coll_head"](feat[0, 0, i], codes[key])
                 phi[(i, cond)] = {"lift": float(q[lift[i]] - q[lazy[i]]), "stay": float(q[stay] - q[lazy[i]]), "z": int(z)}
         out = learner.explain(o[:, 0], None, visible=vis[:, 0], relative=rel[:, 0])
     return {"zmap": zmap, "phi": phi, "names": names, "lazy": [names[int(v)] for v in lazy],

@@ -55,6 +55,9 @@ avgm:
   coll_td: false
   encoder_target: sum
   critic_trains_encoder: false
+  encoder_pool: sigmoid
+  mixer: qmix
+  encoder_output: continuous
   z_usage_decay: 0.99
   z_min_usage: 0.001
 wqmix:
