@@ -26,7 +26,9 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-ASSETS = Path(__file__).resolve().parents[3] / "assets"
+# avgm_arms/assets: the MJCF ships inside the package (package data in pyproject.toml), so a wheel
+# finds it wherever it is installed, as Gymnasium-Robotics and dm_control find theirs.
+ASSETS = Path(__file__).resolve().parents[2] / "assets"
 ARM_JOINTS = ("yaw", "lift", "reach")  # actuated joints, in actuator order
 GRAVITY = 9.81
 TIP_SAFETY = 2.0
