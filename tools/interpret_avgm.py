@@ -6,7 +6,8 @@ agents at one cargo (the appendix's schematic: agents above, left and right of i
     output (the default) the map shows the argmax of the code, the category a categorical encoder
     with these logits would emit, and phi uses the code itself, and
   * agent i's marginal contribution phi(a) = Q_coll(z, a) - Q_coll(z, a_l) of lifting (attacking
-    the cargo) and of staying, given that the others lift or that they stay.
+    the cargo) and of staying, given that both others lift, that one lifts (the pivotal case) or
+    that both stay.
 
 Both for the untrained networks (same seed) and the run's latest checkpoint.
 
@@ -34,6 +35,9 @@ CARGO = (2, 2)
 AGENTS = ((2, 1), (1, 2), (3, 2))
 LIFT = ("attack_down", "attack_right", "attack_left")
 OTHER_CARGO = ((4, 4), (4, 1))
+#: what the other two do: both lift, one lifts (the pivotal case: grid lift needs two), both stay
+CONDITIONS = ("lift", "one", "stay")
+CONDITION_LABEL = {"lift": "both others lift", "one": "one other lifts", "stay": "both others stay"}
 
 
 def analyse(env, learner):
@@ -68,8 +72,9 @@ def analyse(env, learner):
         lazy = alone[0, 0].argmax(-1)
         for i in range(n):
             others = [j for j in range(n) if j != i]
-            for cond in ("lift", "stay"):
-                cond_act = {j: (lift[j] if cond == "lift" else stay) for j in others}
+            for cond in CONDITIONS:  # both others lift; the nearer-indexed one lifts, the other stays; both stay
+                lifting = {"lift": others, "one": others[:1], "stay": []}[cond]
+                cond_act = {j: (lift[j] if j in lifting else stay) for j in others}
                 key = (i, cond_act[others[0]], cond_act[others[1]])
                 z = zmap[key]
                 q = learner.nets["coll_head"](feat[0, 0, i], codes[key])
@@ -123,10 +128,12 @@ def main() -> None:
                 ax.set_ylabel(f"agent {others[0]}'s action", fontsize=8)
                 ax.set_title(f"{stage}: agent {i}'s category z", fontsize=9)
             ax = axes[row, 3]
-            width = 0.2
-            for k, (act, cond) in enumerate([("lift", "lift"), ("lift", "stay"), ("stay", "lift"), ("stay", "stay")]):
+            pairs = [(act, cond) for act in ("lift", "stay") for cond in CONDITIONS]
+            width = 0.8 / len(pairs)
+            for k, (act, cond) in enumerate(pairs):
                 vals = [r["phi"][(i, cond)][act] for i in range(3)]
-                ax.bar(np.arange(3) + (k - 1.5) * width, vals, width, label=f"phi({act} | others {cond})")
+                ax.bar(np.arange(3) + (k - (len(pairs) - 1) / 2) * width, vals, width,
+                       label=f"phi({act} | {CONDITION_LABEL[cond]})")
             ax.axhline(0, color="k", lw=0.5)
             ax.set_xticks(range(3), [f"agent {i}" for i in range(3)])
             ax.set_title(f"{stage}: marginal contribution", fontsize=9)
