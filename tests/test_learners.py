@@ -243,16 +243,23 @@ def test_avgm_ablations_run(credit, neighbours):
     assert all(torch.isfinite(torch.tensor(v)) for v in stats.values())
 
 
+def search_inputs(learner, inf):
+    """A batch where everyone sees everyone, its agents' inputs x, relative features, neighbours
+    (idx, valid) and random lazy actions (B, T, N) for the z* search."""
+    batch = random_batch(inf, visible=torch.ones(4, 6, 3, 3, dtype=torch.bool))
+    x = learner.agent_inputs(batch.obs[:, :-1])
+    rel = batch.relative[:, :-1]
+    idx, valid, _ = select_neighbours(batch.visible[:, :-1], rel, 4)
+    lazy = torch.randint(inf.n_actions, (4, 5, 3), generator=torch.Generator().manual_seed(0))
+    return batch, x, rel, idx, valid, lazy
+
+
 def test_candidate_categories_are_what_the_encoder_emits():
     """z* may only take categories the encoder emits for this observation for the candidate
     neighbour actions (checked one candidate set at a time) and the replayed one."""
     inf = info(n=3, a=4)
     learner = AVGMLearner(inf, run_cfg(avgm={"z_dim": 16, "encoder_output": "categorical"}))
-    batch = random_batch(inf, visible=torch.ones(4, 6, 3, 3, dtype=torch.bool))
-    x = learner.agent_inputs(batch.obs[:, :-1])
-    rel = batch.relative[:, :-1]
-    idx, valid, _ = select_neighbours(batch.visible[:, :-1], rel, 4)
-    lazy = torch.randint(4, (4, 5, 3), generator=torch.Generator().manual_seed(0))
+    batch, x, rel, idx, valid, lazy = search_inputs(learner, inf)
     z_replayed = learner.encode(x, idx, valid, rel, batch.actions).argmax(-1)
     cand = learner.candidate_categories(learner.attend(x, idx, valid, rel), idx, lazy, z_replayed)
     sets = candidate_actions(neighbour_actions(idx, lazy), 4)  # (B, T, N, C, K)
@@ -265,15 +272,11 @@ def test_candidate_categories_are_what_the_encoder_emits():
 
 def test_continuous_codes_and_their_search():
     """With a continuous encoder output the candidates are codes tanh(logits) (B, T, N, C, Z), the
-    replayed code last, and z* is the code of the candidate holding the largest Q_coll; credit=none
-    trains Q_p toward Q_coll at that code."""
+    replayed code last, z* is the code of the candidate holding the largest Q_coll, and phi* is
+    Q_coll there minus its value at a_l."""
     inf = info(n=3, a=4)
     learner = AVGMLearner(inf, run_cfg(avgm={"z_dim": 6, "encoder_output": "continuous"}))
-    batch = random_batch(inf, visible=torch.ones(4, 6, 3, 3, dtype=torch.bool))
-    x = learner.agent_inputs(batch.obs[:, :-1])
-    rel = batch.relative[:, :-1]
-    idx, valid, _ = select_neighbours(batch.visible[:, :-1], rel, 4)
-    lazy = torch.randint(4, (4, 5, 3), generator=torch.Generator().manual_seed(0))
+    batch, x, rel, idx, valid, lazy = search_inputs(learner, inf)
     z_replayed = torch.tanh(learner.encode(x, idx, valid, rel, batch.actions))
     att = learner.attend(x, idx, valid, rel)
     cand = learner.candidate_categories(att, idx, lazy, z_replayed)
