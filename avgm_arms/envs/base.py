@@ -58,6 +58,10 @@ class TeamEnv(ParallelEnv):
         self._obs_space = gymnasium.spaces.Box(obs_low, obs_high, (info.obs_dim,), np.float32)
         self._act_space = gymnasium.spaces.Discrete(info.n_actions)
         self.state_space = gymnasium.spaces.Box(-np.inf, np.inf, (info.state_dim,), np.float32)
+        # both PettingZoo forms: the methods below and these dicts (SuperSuit, TorchRL and EPyMARL's
+        # PettingZoo wrapper read the dicts); every agent has the same spaces
+        self.observation_spaces = {a: self._obs_space for a in self.possible_agents}
+        self.action_spaces = {a: self._act_space for a in self.possible_agents}
 
     def agent_name(self, i: int) -> str:
         return f"agent_{i}"
@@ -70,32 +74,48 @@ class TeamEnv(ParallelEnv):
 
     # -- PettingZoo API -------------------------------------------------------------------------
     def reset(self, seed: int | None = None, options: dict | None = None):
-        if seed is None and not hasattr(self, "_rng"):
-            seed = getattr(self.cfg, "seed", None)
-        if seed is not None or not hasattr(self, "_rng"):
-            self._rng = np.random.default_rng(seed)
-        self.agents = list(self.possible_agents)
-        obs, infos = self._reset(self._rng)
+        obs, infos = self.reset_arrays(seed, options)
         return self._dicts(obs), self._per_agent(infos)
 
     def step(self, actions: dict):
-        if not self.agents:
-            raise RuntimeError("step() called on a finished episode; call reset() first")
-        act = self.action_array(actions)
-        obs, rewards, terminated, truncated, infos = self._step(act)
-        if not np.all(np.isfinite(obs)):
-            raise PhysicsError("non-finite observation; the simulation is unstable")
-        names = self.agents
-        out = (
+        self._check_running()
+        obs, rewards, terminated, truncated, infos = self.step_arrays(self.action_array(actions))
+        names = self.possible_agents
+        return (
             self._dicts(obs),
             {a: float(rewards[i]) for i, a in enumerate(names)},
             {a: bool(terminated) for a in names},
             {a: bool(truncated) for a in names},
             self._per_agent(infos),
         )
+
+    # -- the same episode as arrays (the Gymnasium face, envs/gym_face.py, reads these) ------------
+    def reset_arrays(self, seed: int | None = None, options: dict | None = None):
+        """Start an episode: observations (N, obs_dim) and the task's infos before the per-agent split.
+
+        ``seed`` None: the first reset uses ``cfg.seed``, later ones continue the env's generator.
+        """
+        if seed is None and not hasattr(self, "_rng"):
+            seed = getattr(self.cfg, "seed", None)
+        if seed is not None or not hasattr(self, "_rng"):
+            self._rng = np.random.default_rng(seed)
+        self.agents = list(self.possible_agents)
+        return self._reset(self._rng)
+
+    def step_arrays(self, actions: np.ndarray):
+        """One step from validated int actions (N,): obs (N, obs_dim), rewards (N,), terminated,
+        truncated, infos (the task's dict: arrays with a leading N axis and team scalars)."""
+        self._check_running()
+        obs, rewards, terminated, truncated, infos = self._step(actions)
+        if not np.all(np.isfinite(obs)):
+            raise PhysicsError("non-finite observation; the simulation is unstable")
         if terminated or truncated:
             self.agents = []
-        return out
+        return obs, rewards, bool(terminated), bool(truncated), infos
+
+    def _check_running(self) -> None:
+        if not self.agents:
+            raise RuntimeError("step() called on a finished episode; call reset() first")
 
     def action_array(self, actions: dict) -> np.ndarray:
         """Actions dict -> int array (N,); a missing agent or an out-of-range action is a ValueError."""
