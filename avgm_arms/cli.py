@@ -1,17 +1,53 @@
 """Command line: ``avgm-arms rollout|record|train|eval ...``.
 
-argparse (standard library) parses; every subcommand is a function ``(args) -> int``. Expected
-user errors (:class:`ConfigError`, bad actions, missing files) print one line and exit with status 2.
+argparse (standard library) parses; every subcommand is a function ``(args) -> int``. The project's
+own errors print one line: :class:`ConfigError` (a bad config, argument, path or file) exits with
+status 2, :class:`RunError` and :class:`PhysicsError` (a run that cannot go on) with 1, an
+interruption (Ctrl-C or SIGTERM alike) with 130. Anything else is a bug and keeps its traceback.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
+import signal
 import sys
 
-from avgm_arms.config import ConfigError
+from avgm_arms.config import ConfigError, Interrupted, RunError
 from avgm_arms.envs.base import PhysicsError
+
+MAX_SEED = 2**32 - 1
+
+
+def positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return value
+
+
+def seed_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer in [0, {MAX_SEED}], got {text!r}") from None
+    if not 0 <= value <= MAX_SEED:
+        raise argparse.ArgumentTypeError(f"expected an integer in [0, {MAX_SEED}], got {text!r}")
+    return value
+
+
+def positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
+    return value
 
 
 def cmd_rollout(args: argparse.Namespace) -> int:
@@ -19,7 +55,12 @@ def cmd_rollout(args: argparse.Namespace) -> int:
     from avgm_arms.envs import make_env
     from avgm_arms.rollout import make_policy, run_episodes
 
-    env = make_env(args.config, **parse_overrides(args.overrides).get("env", {}))
+    overrides = parse_overrides(args.overrides)
+    other = sorted(set(overrides) - {"env"})
+    if other:
+        raise ConfigError(f"rollout: only env.<field>=value overrides apply (a rollout trains nothing); "
+                          f"got '{other[0]}'")
+    env = make_env(args.config, **overrides.get("env", {}))
     act = make_policy(env, args.policy, seed=args.seed)
     for ep in run_episodes(env, act, args.episodes, seed=args.seed):
         print(json.dumps(ep), flush=True)
@@ -40,7 +81,10 @@ def cmd_record(args: argparse.Namespace) -> int:
 def cmd_train(args: argparse.Namespace) -> int:
     from avgm_arms.train import train
 
-    summary = train(args.config, args.overrides, out=args.out, resume=args.resume)
+    config, overrides = args.config, list(args.overrides)
+    if args.resume is not None and config is not None and "=" in config and not config.endswith((".yaml", ".yml")):
+        config, overrides = None, [config, *overrides]  # `train --resume DIR key=value ...`
+    summary = train(config, overrides, out=args.out, resume=args.resume)
     print(json.dumps(summary), flush=True)
     return 0
 
@@ -52,26 +96,33 @@ def cmd_eval(args: argparse.Namespace) -> int:
     return 0
 
 
+class Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (no usage block): ``avgm-arms train: error: ...``, status 2."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="avgm-arms", description=__doc__.splitlines()[0])
+    parser = Parser(prog="avgm-arms", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("rollout", help="run episodes with a scripted or random policy")
     p.add_argument("config", help="YAML config (its env section is used) or a task name")
     p.add_argument("overrides", nargs="*", help="env.<field>=value overrides")
-    p.add_argument("--policy", default="scripted", help="scripted | random")
-    p.add_argument("--episodes", type=int, default=3)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--policy", default="scripted", choices=("scripted", "random"))
+    p.add_argument("--episodes", type=positive_int, default=3)
+    p.add_argument("--seed", type=seed_int, default=0)
     p.set_defaults(func=cmd_rollout)
 
     p = sub.add_parser("record", help="record episodes to a Rerun .rrd file")
     p.add_argument("source", help="a run directory (latest checkpoint, greedy) or a config / task name")
     p.add_argument("overrides", nargs="*", help="env.<field>=value overrides (config sources)")
-    p.add_argument("--policy", default=None, help="scripted | random (config sources only)")
-    p.add_argument("--episodes", type=int, default=1)
+    p.add_argument("--policy", default=None, choices=("scripted", "random"), help="config sources only")
+    p.add_argument("--episodes", type=positive_int, default=1)
     p.add_argument("--out", required=True, help="output .rrd path")
-    p.add_argument("--hz", type=float, default=50.0, help="frames per simulated second (co-lift)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--hz", type=positive_float, default=50.0, help="frames per simulated second (co-lift)")
+    p.add_argument("--seed", type=seed_int, default=0)
     p.set_defaults(func=cmd_record)
 
     p = sub.add_parser("train", help="train a learner from a run config; prints summary.json")
@@ -83,25 +134,35 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("eval", help="greedy evaluation of a run's checkpoint, printed as JSON")
     p.add_argument("run_dir", help="a run directory written by train")
-    p.add_argument("--episodes", type=int, default=None, help="default: the run's eval_episodes")
+    p.add_argument("--episodes", type=positive_int, default=None, help="default: the run's eval_episodes")
     p.set_defaults(func=cmd_eval)
 
     return parser
 
 
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt  # SIGTERM (a scheduler, `kill`) stops a command the way Ctrl-C does
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    previous = signal.signal(signal.SIGTERM, _interrupt)
     try:
         return args.func(args)
-    except (ConfigError, ValueError, FileNotFoundError) as exc:
+    except ConfigError as exc:
         print(f"avgm-arms {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except PhysicsError as exc:
         print(f"avgm-arms {args.command}: simulation failed: {exc}", file=sys.stderr)
         return 1
+    except RunError as exc:
+        print(f"avgm-arms {args.command}: stopped: {exc}", file=sys.stderr)
+        return 130 if isinstance(exc, Interrupted) else 1
     except KeyboardInterrupt:
         print(f"avgm-arms {args.command}: interrupted", file=sys.stderr)
         return 130
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

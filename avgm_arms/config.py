@@ -1,17 +1,20 @@
-"""Config loading and validation shared by every task and learner.
+"""Config loading and validation shared by every task and learner, the sections every learner reads
+(``train``, ``model``), and the project's error types.
 
 Configs are YAML files validated by pydantic models (``extra="forbid"``). Errors are raised as
 :class:`ConfigError` with the dotted field name and, for unknown keys, the list of valid ones, so the
-CLI can print one line and exit with status 2.
+CLI can print one line and exit with status 2. A run that cannot go on for a reason outside the code
+(a diverged loss, a full disk, an interruption) raises :class:`RunError`: one line, status 1.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, Literal, TypeVar
 
 import pydantic
 import yaml
+from pydantic import Field
 
 M = TypeVar("M", bound=pydantic.BaseModel)
 
@@ -20,10 +23,21 @@ class ConfigError(ValueError):
     """A config file, key or value is wrong; the message names the field."""
 
 
-class StrictModel(pydantic.BaseModel):
-    """Base for config models: unknown keys are errors, assignments are validated."""
+class RunError(RuntimeError):
+    """A run stopped for a reason the user can act on (diverged, disk full, interrupted); no bug."""
 
-    model_config = pydantic.ConfigDict(extra="forbid", validate_assignment=True, frozen=False)
+
+class Interrupted(RunError):
+    """Ctrl-C or SIGTERM stopped a run; the message says what was kept and how to go on."""
+
+
+class StrictModel(pydantic.BaseModel):
+    """Base for config models: unknown keys are errors, assignments are validated, and values are
+    taken as typed (strict: ``true`` is not the integer 1, ``"3"`` is not 3; an int is a float) and
+    finite (``.inf`` / ``.nan`` are refused: no run trains on them)."""
+
+    model_config = pydantic.ConfigDict(extra="forbid", validate_assignment=True, frozen=False, strict=True,
+                                       allow_inf_nan=False)
 
 
 def validate(model_cls: type[M], data: dict[str, Any], prefix: str = "") -> M:
@@ -98,3 +112,43 @@ def deep_merge(base: dict[str, Any], update: dict[str, Any]) -> dict[str, Any]:
         else:
             out[key] = value
     return out
+
+
+class TrainSection(StrictModel):
+    """How to collect, update, evaluate and save."""
+
+    n_envs: int = Field(8, ge=1, description="environments stepped together (one batched forward per step)")
+    batch_size: int = Field(32, ge=1, description="episodes per update (PyMARL practice; the paper says 100)")
+    buffer_size: int = Field(2000, ge=1, description="replay capacity in episodes")
+    updates_per_collect: int = Field(1, ge=0, description="updates after each collection of n_envs episodes")
+    learning_starts: int = Field(32, ge=1, description="episodes in the buffer before updates begin")
+    lr: float = Field(5e-4, gt=0, description="learning rate of every optimiser")
+    optimizer: Literal["rmsprop", "adam"] = "rmsprop"
+    rmsprop_alpha: float = Field(0.99, gt=0, lt=1)
+    optim_eps: float = Field(1e-5, gt=0)
+    gamma: float = Field(0.99, ge=0, le=1, description="discount")
+    epsilon_start: float = Field(1.0, ge=0, le=1)
+    epsilon_finish: float = Field(0.05, ge=0, le=1)
+    epsilon_anneal_steps: int = Field(50_000, ge=1, description="env steps of the linear epsilon decay")
+    target_update_interval: int = Field(200, ge=1, description="updates between hard target copies "
+                                        "(the paper: every 200 episodes)")
+    grad_norm_clip: float = Field(10.0, gt=0)
+    double_q: bool = Field(True, description="value baselines pick the next action with the online net")
+    eval_interval: int = Field(5_000, ge=1, description="env steps between greedy evaluations (metrics rows)")
+    eval_episodes: int = Field(32, ge=1, description="greedy episodes per evaluation")
+    checkpoint_interval: int = Field(20_000, ge=1, description="env steps between checkpoints")
+    save_buffer: bool = Field(True, description="checkpoints hold the replay buffer (exact resume)")
+    record_every: int = Field(0, ge=0, description="record an evaluation episode every k evaluations (0: off)")
+    progress: bool = Field(True, description="show a progress bar")
+    torch_threads: int = Field(1, ge=0, description="torch CPU threads (0: torch's default); "
+                               "these small networks run fastest on one")
+
+
+class ModelSection(StrictModel):
+    """Network sizes shared by every algorithm."""
+
+    hidden: int = Field(64, ge=2, description="agent networks' hidden size (the last layer is hidden/2)")
+    rnn: bool = Field(False, description="a GRU over the history (tau_i) instead of the second layer")
+    agent_id: bool = Field(False, description="append a one-hot agent id to the observation")
+    mixer_embed: int = Field(32, ge=1, description="mixing network embedding")
+    hypernet_embed: int = Field(64, ge=1, description="hypernetwork hidden size")

@@ -11,6 +11,8 @@ from collections.abc import Callable, Iterator
 
 import numpy as np
 
+from avgm_arms.config import ConfigError
+
 Policy = Callable[[dict, dict], tuple[dict, dict]]
 POLICIES = ("scripted", "random")
 
@@ -20,7 +22,7 @@ def scripted_policy(env) -> Policy:
     from avgm_arms.envs.colift.env import OBS_AT_HANDLE
 
     if env.cfg.task != "colift":
-        raise ValueError(f"--policy scripted: only defined for colift, not '{env.cfg.task}'; use random")
+        raise ConfigError(f"--policy scripted: only defined for colift, not '{env.cfg.task}'; use random")
     names = env.action_names
     reach, lift, idle = names.index("reach"), names.index("grasp_lift"), names.index("idle")
     n, k = env.info.n_agents, env.cfg.min_lifters
@@ -45,7 +47,7 @@ def random_policy(env, seed: int) -> Policy:
 
 def make_policy(env, name: str, seed: int = 0) -> Policy:
     if name not in POLICIES:
-        raise ValueError(f"--policy: unknown policy '{name}'; valid: {', '.join(POLICIES)}")
+        raise ConfigError(f"--policy: unknown policy '{name}'; valid: {', '.join(POLICIES)}")
     return scripted_policy(env) if name == "scripted" else random_policy(env, seed)
 
 

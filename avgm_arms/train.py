@@ -1,113 +1,25 @@
-"""Training loop, run directory, checkpoints, metrics and greedy evaluation.
+"""Training loop, greedy evaluation and ``avgm-arms train`` / ``eval``.
 
-A run config (YAML) has top-level ``algo``, ``seed``, ``env_steps``, an ``env`` section (validated by
-the task's own config) and the ``train`` / ``model`` / per-algorithm sections below. A run directory
-holds ``config.yaml`` (the resolved config), ``metrics.csv``, TensorBoard events under ``tb/``,
-``checkpoint.pt`` (written atomically) and, at the end, ``summary.json``.
+The run's files (config, metrics, checkpoint, summary) are read and written by
+:class:`~avgm_arms.run.RunDir`; this module decides what goes in them and when.
 """
 
 from __future__ import annotations
 
-import csv
-import json
-import os
+import math
 import time
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 import torch
-import yaml
-from pydantic import Field
 
 from avgm_arms.buffer import ReplayBuffer
-from avgm_arms.config import ConfigError, StrictModel, deep_merge, load_yaml, parse_overrides, validate
+from avgm_arms.config import ConfigError, Interrupted, RunError
 from avgm_arms.envs import env_config, env_from_config
-from avgm_arms.learners import ALGOS, AVGMConfig, QPLEXConfig, WQMIXConfig, learner_class
+from avgm_arms.learners import learner_class
+from avgm_arms.run import RunConfig, RunDir, check_resume_compatible, load_config, load_run, resolve_config
 from avgm_arms.runner import Runner, summarise
-
-
-class TrainSection(StrictModel):
-    """How to collect, update, evaluate and save."""
-
-    n_envs: int = Field(8, ge=1, description="environments stepped together (one batched forward per step)")
-    batch_size: int = Field(32, ge=1, description="episodes per update (PyMARL practice; the paper says 100)")
-    buffer_size: int = Field(2000, ge=1, description="replay capacity in episodes")
-    updates_per_collect: int = Field(1, ge=0, description="updates after each collection of n_envs episodes")
-    learning_starts: int = Field(32, ge=1, description="episodes in the buffer before updates begin")
-    lr: float = Field(5e-4, gt=0, description="learning rate of every optimiser")
-    optimizer: Literal["rmsprop", "adam"] = "rmsprop"
-    rmsprop_alpha: float = Field(0.99, gt=0, lt=1)
-    optim_eps: float = Field(1e-5, gt=0)
-    gamma: float = Field(0.99, ge=0, le=1, description="discount")
-    epsilon_start: float = Field(1.0, ge=0, le=1)
-    epsilon_finish: float = Field(0.05, ge=0, le=1)
-    epsilon_anneal_steps: int = Field(50_000, ge=1, description="env steps of the linear epsilon decay")
-    target_update_interval: int = Field(200, ge=1, description="updates between hard target copies "
-                                        "(the paper: every 200 episodes)")
-    grad_norm_clip: float = Field(10.0, gt=0)
-    double_q: bool = Field(True, description="value baselines pick the next action with the online net")
-    eval_interval: int = Field(5_000, ge=1, description="env steps between greedy evaluations (metrics rows)")
-    eval_episodes: int = Field(32, ge=1, description="greedy episodes per evaluation")
-    checkpoint_interval: int = Field(20_000, ge=1, description="env steps between checkpoints")
-    save_buffer: bool = Field(True, description="checkpoints hold the replay buffer (exact resume)")
-    record_every: int = Field(0, ge=0, description="record an evaluation episode every k evaluations (0: off)")
-    progress: bool = Field(True, description="show a progress bar")
-    torch_threads: int = Field(1, ge=0, description="torch CPU threads (0: torch's default); "
-                               "these small networks run fastest on one")
-
-
-class ModelSection(StrictModel):
-    """Network sizes shared by every algorithm."""
-
-    hidden: int = Field(64, ge=2, description="agent networks' hidden size (the last layer is hidden/2)")
-    rnn: bool = Field(False, description="a GRU over the history (tau_i) instead of the second layer")
-    agent_id: bool = Field(False, description="append a one-hot agent id to the observation")
-    mixer_embed: int = Field(32, ge=1, description="mixing network embedding")
-    hypernet_embed: int = Field(64, ge=1, description="hypernetwork hidden size")
-
-
-class RunConfig(StrictModel):
-    """A whole training run."""
-
-    algo: str = Field(description=f"one of: {', '.join(ALGOS)}")
-    seed: int = Field(0, ge=0, description="seeds torch, numpy and every env reset")
-    env_steps: int = Field(20_000, ge=1, description="training budget in environment (macro-)steps")
-    env: dict[str, Any] = Field(description="the task's config; must name its task")
-    train: TrainSection = TrainSection()
-    model: ModelSection = ModelSection()
-    avgm: AVGMConfig = AVGMConfig()
-    wqmix: WQMIXConfig = WQMIXConfig()
-    qplex: QPLEXConfig = QPLEXConfig()
-
-
-def resolve_config(data: dict[str, Any]) -> RunConfig:
-    """Validate a run config dict; the env section is validated and filled with its defaults."""
-    if "algo" in data:
-        learner_class(str(data["algo"]))
-    cfg = validate(RunConfig, data)
-    cfg.env = env_config(cfg.env).model_dump()
-    return cfg
-
-
-def load_config(path: str | Path | None, overrides: list[str] = (), base: dict | None = None) -> RunConfig:
-    data = dict(base or {})
-    if path is not None:
-        data = deep_merge(data, load_yaml(path))
-    return resolve_config(deep_merge(data, parse_overrides(list(overrides))))
-
-
-def atomic_save(obj: Any, path: Path) -> None:
-    """torch.save to a temporary file in the same directory, then os.replace (atomic on POSIX)."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
-
-
-def atomic_write_text(text: str, path: Path) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
 
 
 def default_run_dir(cfg: RunConfig) -> Path:
@@ -144,8 +56,8 @@ def evaluate(learner, runner: Runner, seed: int, episodes: int) -> dict[str, flo
 class Trainer:
     """Builds envs, learner and buffer from a :class:`RunConfig` and trains in ``run_dir``."""
 
-    def __init__(self, cfg: RunConfig, run_dir: Path | str, resume: bool = False):
-        self.cfg, self.run_dir = cfg, Path(run_dir)
+    def __init__(self, cfg: RunConfig, run: RunDir, resume: bool = False):
+        self.cfg, self.run, self.run_dir = cfg, run, run.path
         t = cfg.train
         if t.torch_threads:
             torch.set_num_threads(t.torch_threads)
@@ -165,10 +77,11 @@ class Trainer:
         self.window: dict[str, list[float]] = {}
         self.last_eval: dict[str, float] = {}
         self.columns = BASE_COLUMNS[:-1] + self.learner.loss_names + ("wall_time",)
-        self.run_dir.mkdir(parents=True, exist_ok=True)
+        self.saved_step: int | None = None  # env steps of the latest checkpoint
         if resume:
             self.load_checkpoint()
-        atomic_write_text(yaml.safe_dump(cfg.model_dump(), sort_keys=False), self.run_dir / "config.yaml")
+            self.run.cut_metrics(self.last_eval_step)
+        self.run.write_config(cfg)
         self._writer = None
 
     # -- schedule -----------------------------------------------------------------------------------
@@ -180,12 +93,20 @@ class Trainer:
     @property
     def writer(self):
         if self._writer is None:
-            from torch.utils.tensorboard import SummaryWriter
-
-            self._writer = SummaryWriter(str(self.run_dir / "tb"))
+            self._writer = self.run.tensorboard(purge_after=self.saved_step)
         return self._writer
 
     def train(self) -> dict[str, Any]:
+        """Train to ``env_steps``; Ctrl-C or SIGTERM stops with a :class:`RunError` naming the checkpoint."""
+        try:
+            return self._train()
+        except KeyboardInterrupt:
+            at = f"its last checkpoint is at env step {self.saved_step}" if self.saved_step is not None \
+                else "it had no checkpoint yet and will start again from step 0"
+            raise Interrupted(f"interrupted at env step {self.env_steps}; {at}; continue with "
+                           f"avgm-arms train --resume {self.run_dir}") from None
+
+    def _train(self) -> dict[str, Any]:
         from tqdm import tqdm
 
         cfg, t = self.cfg, self.cfg.train
@@ -207,6 +128,7 @@ class Trainer:
             if len(self.buffer) >= t.learning_starts:
                 for _ in range(t.updates_per_collect):
                     losses = self.learner.update(self.buffer.sample(t.batch_size, self.rng))
+                    self._check_finite(losses)
                     for k, v in losses.items():
                         self._log(k, v)
             self.wall = time.perf_counter() - start
@@ -234,10 +156,17 @@ class Trainer:
             **{k: self.last_eval[k] for k in ("success_rate", "return_per_agent", "lone_lift_rate")},
             "eval_episodes": t.eval_episodes,
         }
-        atomic_write_text(json.dumps(summary, indent=2) + "\n", self.run_dir / "summary.json")
+        self.run.write_summary(summary)
         if self._writer is not None:
             self._writer.close()
         return summary
+
+    def _check_finite(self, losses: dict[str, float]) -> None:
+        bad = [k for k, v in losses.items() if not math.isfinite(v)]
+        if bad:
+            at = f"env step {self.saved_step}" if self.saved_step is not None else "none yet"
+            raise RunError(f"{bad[0]} is {losses[bad[0]]} at update {self.learner.updates} (env step "
+                           f"{self.env_steps}): the run diverged and stopped (last checkpoint: {at})")
 
     def _log(self, key: str, value: float) -> None:
         self.window.setdefault(key, []).append(float(value))
@@ -268,13 +197,7 @@ class Trainer:
                 vals = self.window.get(k)
                 row[k] = float(np.mean(vals)) if vals else ""
         self.window = {}
-        path = self.run_dir / "metrics.csv"
-        new = not path.exists()
-        with path.open("a", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=self.columns)
-            if new:
-                w.writeheader()
-            w.writerow(row)
+        self.run.append_metrics(row, self.columns)
         for k, v in row.items():
             if v == "" or k in ("env_steps",):
                 continue
@@ -315,14 +238,17 @@ class Trainer:
             "window": self.window,
             "last_eval": self.last_eval,
         }
-        atomic_save(state, self.run_dir / "checkpoint.pt")
+        self.run.save_checkpoint(state)
+        self.saved_step = self.env_steps
 
     def load_checkpoint(self) -> None:
-        path = self.run_dir / "checkpoint.pt"
-        if not path.is_file():
-            raise ConfigError(f"no checkpoint in {self.run_dir} (expected {path.name})")
-        state = torch.load(path, weights_only=False)
-        self.learner.load_state_dict(state["learner"])
+        state = self.run.load_checkpoint()
+        try:
+            self.learner.load_state_dict(state["learner"])
+        except (RuntimeError, KeyError) as err:
+            first = str(err).strip().splitlines()[-1].strip()
+            raise ConfigError(f"--resume: {self.run.checkpoint} does not fit this run's {self.cfg.algo} "
+                              f"networks: {first}") from None
         if state["buffer"] is not None:
             self.buffer.load_state_dict(state["buffer"])
         self.rng.bit_generator.state = state["rng"]
@@ -334,45 +260,31 @@ class Trainer:
         self.last_eval_step, self.wall = c["last_eval_step"], c["wall"]
         self.n_evals = c.get("n_evals", 0)
         self.window, self.last_eval = state["window"], state["last_eval"]
+        self.saved_step = self.env_steps
 
 
 def train(config: str | Path | None, overrides: list[str] = (), out: str | Path | None = None,
           resume: str | Path | None = None) -> dict[str, Any]:
-    """``avgm-arms train``: a new run from ``config`` + overrides, or continue ``resume``."""
+    """``avgm-arms train``: a new run from ``config`` + overrides, or continue ``resume``.
+
+    A resumed run without a checkpoint (killed before its first) starts again from step 0.
+    """
     if resume is not None:
-        run_dir = Path(resume)
-        saved = run_dir / "config.yaml"
-        if not saved.is_file():
-            raise ConfigError(f"--resume: {run_dir} holds no config.yaml")
-        cfg = load_config(config, overrides, base=load_yaml(saved))
-        return Trainer(cfg, run_dir, resume=True).train()
+        if out is not None:
+            raise ConfigError("--out and --resume: a resumed run stays in its directory; give one of them")
+        run = RunDir.open(resume)
+        saved = resolve_config(run.saved_config())
+        cfg = load_config(config, overrides, base=saved.model_dump())
+        check_resume_compatible(saved, cfg)
+        run.lock()
+        has_checkpoint = run.checkpoint.exists()
+        if not has_checkpoint:
+            run.clear()
+        return Trainer(cfg, run, resume=has_checkpoint).train()
     if config is None:
         raise ConfigError("train: a CONFIG file is required (or --resume DIR)")
     cfg = load_config(config, overrides)
-    run_dir = Path(out) if out is not None else default_run_dir(cfg)
-    if (run_dir / "checkpoint.pt").exists():
-        raise ConfigError(f"--out: {run_dir} already holds a run; use --resume {run_dir} to continue it")
-    return Trainer(cfg, run_dir).train()
-
-
-def load_run(run_dir: str | Path) -> tuple[Any, Any]:
-    """A run directory's (env, learner) with the learner restored from its latest checkpoint."""
-    run_dir = Path(run_dir)
-    saved = run_dir / "config.yaml"
-    if not saved.is_file():
-        raise ConfigError(f"{run_dir} holds no config.yaml (not a run directory)")
-    cfg = resolve_config(load_yaml(saved))
-    env = env_from_config(env_config(cfg.env))
-    learner = learner_class(cfg.algo)(env.info, cfg)
-    path = run_dir / "checkpoint.pt"
-    if not path.is_file():
-        raise ConfigError(f"no checkpoint in {run_dir} (expected {path.name})")
-    try:
-        learner.load_state_dict(torch.load(path, weights_only=False)["learner"])
-    except RuntimeError as err:  # e.g. a checkpoint written by another version of the networks
-        first = str(err).strip().splitlines()[-1].strip()
-        raise ConfigError(f"{path} does not match this version's {cfg.algo} networks: {first}") from None
-    return env, learner
+    return Trainer(cfg, RunDir.create(out, default_run_dir(cfg))).train()
 
 
 def evaluate_dir(run_dir: str | Path, episodes: int | None = None) -> dict[str, Any]:

@@ -62,7 +62,7 @@ def _cli(*args):
     (["rollout", "configs/colift_2arms.yaml", "env.n_armz=3"], "env.n_armz"),
     (["rollout", "configs/colift_2arms.yaml", "env.min_lifters=3"], "min_lifters"),
     (["rollout", "missing.yaml"], "not found"),
-    (["rollout", "configs/colift_2arms.yaml", "--policy", "smart"], "scripted, random"),
+    (["rollout", "configs/colift_2arms.yaml", "--policy", "smart"], "'scripted', 'random'"),
 ])
 def test_cli_errors_are_one_line_exit_2(args, needle):
     out = _cli(*args)

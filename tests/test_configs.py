@@ -7,7 +7,7 @@ import pytest
 
 from avgm_arms.config import load_yaml
 from avgm_arms.envs import env_config
-from avgm_arms.train import load_config
+from avgm_arms.run import load_config
 
 CONFIGS = sorted(Path(__file__).resolve().parents[1].glob("configs/*.yaml"))
 

@@ -13,7 +13,7 @@ from avgm_arms.learners import ALGOS, AVGMLearner
 from avgm_arms.learners.base import Learner
 from avgm_arms.modules import ActionEncoder, greedy_marginal
 from avgm_arms.modules.avgm import Attended, candidate_actions
-from avgm_arms.train import resolve_config
+from avgm_arms.run import resolve_config
 
 GAMMA = 0.9
 

@@ -11,7 +11,7 @@ from avgm_arms.learners import ALGOS, AVGMLearner
 from avgm_arms.modules import ActionEncoder, greedy_marginal, select_neighbours
 from avgm_arms.modules.avgm import candidate_actions, neighbour_actions, neighbour_relative, straight_through
 from avgm_arms.modules.mixers import QMixer, QPLEXMixer, VDNMixer
-from avgm_arms.train import resolve_config
+from avgm_arms.run import resolve_config
 
 
 def info(n=3, a=4, obs=6, state=5, rel=3, limit=5):

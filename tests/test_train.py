@@ -7,7 +7,8 @@ from pathlib import Path
 import pytest
 
 from avgm_arms.cli import main
-from avgm_arms.train import load_config, train
+from avgm_arms.run import load_config
+from avgm_arms.train import train
 
 MATRIX = "configs/matrix.yaml"
 QUIET = ["train.progress=false"]
@@ -74,7 +75,12 @@ def test_run_directory_and_eval(tmp_path, capsys):
     summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     for key in ("algo", "seed", "env_steps", "wall_seconds", "success_rate", "return_per_agent", "lone_lift_rate"):
         assert key in summary
-    assert json.loads((out / "summary.json").read_text()) == summary
+    saved = json.loads((out / "summary.json").read_text())
+    provenance = saved.pop("provenance")  # summary.json adds where and with what the run ran
+    assert saved == summary
+    assert provenance["versions"]["torch"] and provenance["cpu_count"] >= 1 and "dirty" in provenance
+    assert load_config(out / "config.yaml").provenance is None  # read back, provenance is not config
+    assert "provenance" in (out / "config.yaml").read_text()
     resolved = load_config(out / "config.yaml")  # the resolved config loads back as it is
     assert resolved.algo == "avgm" and resolved.seed == 3 and resolved.env["episode_limit"] == 1
     header = (out / "metrics.csv").read_text().splitlines()[0].split(",")

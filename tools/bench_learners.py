@@ -29,7 +29,7 @@ from avgm_arms.envs.base import EnvInfo
 from avgm_arms.learners import ALGOS
 from avgm_arms.modules import select_neighbours
 from avgm_arms.modules.avgm import neighbour_actions, straight_through
-from avgm_arms.train import resolve_config
+from avgm_arms.run import resolve_config
 
 
 CPU_TIME = True  # process CPU time: robust to other processes sharing the machine (one torch thread)

@@ -37,6 +37,7 @@ TRAIN = {
     "train.eval_interval": 5000,
     "train.eval_episodes": 16,
     "train.save_buffer": "false",
+    "train.checkpoint_interval": 30_000,  # a killed run loses at most this many steps
     "train.progress": "false",
 }
 
@@ -54,7 +55,7 @@ def command(args, penalty: float, algo: str, seed: int) -> list[str]:
         return nice + exe + ["train", "--resume", str(d)] + budget
     over = {"algo": algo, "seed": seed, "env.penalty": penalty,
             "train.epsilon_anneal_steps": args.epsilon_anneal or args.env_steps // 2,
-            "train.checkpoint_interval": args.env_steps, **TRAIN}
+            **TRAIN}
     return nice + exe + ["train", str(args.config)] + budget + [f"{k}={v}" for k, v in over.items()] + \
         list(args.override) + ["--out", str(d)]
 

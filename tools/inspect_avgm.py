@@ -18,7 +18,7 @@ import torch
 
 from avgm_arms.modules import select_neighbours
 from avgm_arms.modules.avgm import candidate_actions, neighbour_actions
-from avgm_arms.train import load_run
+from avgm_arms.run import load_run
 
 
 def fmt(values) -> str:

@@ -28,7 +28,7 @@ import numpy as np
 import torch
 
 from avgm_arms.modules import select_neighbours
-from avgm_arms.train import load_run
+from avgm_arms.run import load_run
 
 CARGO = (2, 2)
 #: agents above, left and right of the cargo, and the attack of each that hits it

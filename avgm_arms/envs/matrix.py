@@ -49,7 +49,7 @@ class Config(StrictModel):
     def k(self) -> int:
         return self.n_agents if self.min_cooperators is None else self.min_cooperators
     episode_limit: int = Field(1, ge=1, description="plays per episode")
-    seed: int | None = Field(None, description="seed of the env's generator (the game is deterministic)")
+    seed: int | None = Field(None, ge=0, le=2**32 - 1, description="seed of the env's generator (the game is deterministic)")
 
 
 class Env(TeamEnv):

@@ -12,28 +12,36 @@ Shapes: B episodes, T steps, N agents, A actions, I agent-input size (observatio
 from __future__ import annotations
 
 import copy
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 import torch
 from torch import nn
 
 from avgm_arms.buffer import EpisodeBatch
+from avgm_arms.config import ModelSection, TrainSection
 from avgm_arms.envs.base import EnvInfo
 from avgm_arms.modules import AgentNet
 
-if TYPE_CHECKING:
-    from avgm_arms.train import RunConfig
+
+class LearnerConfig(Protocol):
+    """What a learner reads of a run config (:class:`avgm_arms.run.RunConfig`): the shared sections,
+    the seed and, as the attribute named by ``Learner.config_key``, its own options."""
+
+    seed: int
+    train: TrainSection
+    model: ModelSection
 
 
 class Learner:
     """Base class; subclasses set ``self.actor`` and optimisers in ``build`` and implement ``losses``."""
 
-    #: the RunConfig section holding this algorithm's options (None: it has none)
+    #: the run config section holding this algorithm's options, declared with its ``Config`` in the
+    #: learner's module (None: it has none)
     config_key: str | None = None
     #: keys of the dict ``update`` returns, in metrics.csv column order
     loss_names: tuple[str, ...] = ("td_loss", "grad_norm")
 
-    def __init__(self, info: EnvInfo, cfg: RunConfig):
+    def __init__(self, info: EnvInfo, cfg: LearnerConfig):
         self.info, self.cfg = info, cfg
         self.tcfg, self.mcfg = cfg.train, cfg.model
         self.n, self.n_actions = info.n_agents, info.n_actions

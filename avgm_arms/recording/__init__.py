@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
+from avgm_arms.config import ConfigError
 from avgm_arms.recording.stream import Recording
 from avgm_arms.rollout import Policy, run_episodes
 
@@ -45,6 +47,10 @@ def scene_logger(rec: Recording, env, hz: float):
 def record_episodes(env, act: Policy, path: str | Path, episodes: int, seed: int = 0,
                     hz: float = DEFAULT_HZ) -> list[dict]:
     """Roll out ``episodes`` episodes with ``act`` and write them to ``path`` (.rrd). Returns summaries."""
+    if not (isinstance(hz, (int, float)) and math.isfinite(hz) and hz > 0):
+        raise ConfigError(f"--hz: frames per simulated second must be a positive number, got {hz!r}")
+    if not (isinstance(episodes, int) and episodes >= 1):
+        raise ConfigError(f"--episodes: must be a positive integer, got {episodes!r}")
     with Recording(path, env.possible_agents, env.action_names) as rec:
         scene = scene_logger(rec, env, hz)
         rec.blueprint(scene.view(), scene.series_views())

@@ -15,7 +15,7 @@ def load_source(source: str, policy: str | None, overrides: list[str], seed: int
     if path.is_dir():
         if policy is not None:
             raise ConfigError("--policy: a run directory is played by its own greedy policy; omit --policy")
-        from avgm_arms.train import load_run
+        from avgm_arms.run import load_run
 
         env, learner = load_run(path)
         return env, GreedyPolicy(env, learner)

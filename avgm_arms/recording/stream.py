@@ -26,6 +26,8 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from avgm_arms.config import ConfigError
+
 APP_ID = "avgm-arms"
 SIM_TIME, MACRO_STEP, EPISODE = "sim_time", "macro_step", "episode"
 
@@ -42,10 +44,12 @@ class Recording:
     def __init__(self, path: str | Path, agents: list[str], action_names: tuple[str, ...]):
         self.path = Path(path)
         if self.path.suffix != ".rrd":
-            raise ValueError(f"--out: recording path must end in .rrd, got '{self.path}'")
+            raise ConfigError(f"--out: recording path must end in .rrd, got '{self.path}'")
+        if self.path.is_dir():
+            raise ConfigError(f"--out: '{self.path}' is a directory; give the path of a .rrd file")
         parent = self.path.parent
         if not parent.is_dir() or not os.access(parent, os.W_OK):
-            raise ValueError(f"--out: cannot write '{self.path}': directory '{parent}' is missing or not writable")
+            raise ConfigError(f"--out: cannot write '{self.path}': directory '{parent}' is missing or not writable")
         self.part = self.path.with_name(self.path.name + ".part")
         self.agents = agents
         self.action_names = action_names
@@ -67,11 +71,15 @@ class Recording:
         self.close()
 
     def close(self) -> None:
+        """Finish the file. A recording that holds no episode (it failed or was stopped before the
+        first reset) is discarded, so it never replaces an older file of the same name."""
         for flush in self.flushers[::-1]:
             flush()
         self.rec.flush()
         self.rec.disconnect()
-        if self.part.exists():
+        if self.episode < 0:
+            self.part.unlink(missing_ok=True)
+        elif self.part.exists():
             os.replace(self.part, self.path)
 
     def blueprint(self, scene: rrb.View, task_series: list[rrb.View] = ()) -> None:

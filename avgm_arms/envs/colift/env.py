@@ -44,7 +44,7 @@ class Config(StrictModel):
     view_radius: float = pydantic.Field(0.35, gt=0, description="an arm sees grippers within this distance (m)")
     max_neighbours: int = pydantic.Field(3, ge=1, description="nearest visible arms in the observation")
     init_noise: float = pydantic.Field(0.01, ge=0, le=0.03, description="payload position jitter at reset (m)")
-    seed: int | None = pydantic.Field(None, description="seed used by the first reset() without a seed")
+    seed: int | None = pydantic.Field(None, ge=0, le=2**32 - 1, description="seed used by the first reset() without a seed")
 
     @pydantic.model_validator(mode="after")
     def _k_fits(self):

@@ -48,7 +48,7 @@ ViewRange = Annotated[int, Field(ge=1, le=10, description="radius of the circula
                                                           "an agent sees cells with dx^2 + dy^2 <= r^2")]
 MaxSteps = Annotated[int, Field(gt=0, description="steps before truncation")]
 MaxNeighbours = Annotated[int, Field(ge=1, description="nearest visible agents in the feature vector")]
-Seed = Annotated[int | None, Field(description="seed used by the first reset() without a seed")]
+Seed = Annotated[int | None, Field(ge=0, le=2**32 - 1, description="seed used by the first reset() without a seed")]
 
 
 def check_fits(cfg, n_agents: int, n_targets: int, k: int) -> None:

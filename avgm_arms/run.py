@@ -1,0 +1,343 @@
+"""The run configuration and the run directory: the one place that reads and writes a run's files.
+
+A run config (YAML) has top-level ``algo``, ``seed``, ``env_steps``, an ``env`` section (validated by
+the task's own config), the shared ``train`` / ``model`` sections and one section per algorithm with
+options (``learner.config_key``). A run directory holds
+
+    config.yaml     the resolved config and, under ``provenance``, where and with what it ran
+    metrics.csv     one row per greedy evaluation (appended; cut back to the checkpoint on resume)
+    tb/             TensorBoard events (a resume purges the steps after its checkpoint)
+    checkpoint.pt   learner, buffer, random streams and counters (atomic)
+    summary.json    the final evaluation and the provenance (atomic), once the run has finished
+    .lock           held by the one process writing the directory
+
+Every file a user reads is written to a temporary name and renamed, or appended and cut back on
+resume, so a kill at any moment leaves no torn file and no duplicate row.
+"""
+
+from __future__ import annotations
+
+import csv
+import errno
+import fcntl
+import io
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import torch
+import yaml
+from pydantic import Field
+
+from avgm_arms.config import (ConfigError, ModelSection, RunError, StrictModel, TrainSection, deep_merge,
+                              load_yaml, parse_overrides, validate)
+from avgm_arms.envs import env_config, env_from_config
+from avgm_arms.learners import ALGOS, AVGMConfig, QPLEXConfig, WQMIXConfig, learner_class
+
+CHECKPOINT_FORMAT = "avgm-arms checkpoint 1"
+#: packages whose versions every run records
+PACKAGES = ("avgm-arms", "torch", "numpy", "mujoco", "magent2", "pettingzoo", "gymnasium", "rerun-sdk")
+
+
+class RunConfig(StrictModel):
+    """A whole training run."""
+
+    algo: str = Field(description=f"one of: {', '.join(ALGOS)}")
+    seed: int = Field(0, ge=0, le=2**32 - 1, description="seeds torch, numpy and every env reset")
+    env_steps: int = Field(20_000, ge=1, description="training budget in environment (macro-)steps")
+    env: dict[str, Any] = Field(description="the task's config; must name its task")
+    train: TrainSection = TrainSection()
+    model: ModelSection = ModelSection()
+    avgm: AVGMConfig = AVGMConfig()
+    wqmix: WQMIXConfig = WQMIXConfig()
+    qplex: QPLEXConfig = QPLEXConfig()
+    provenance: dict[str, Any] | None = Field(
+        None, description="written by train (commit, versions, machine); ignored when read back")
+
+
+def resolve_config(data: dict[str, Any]) -> RunConfig:
+    """Validate a run config dict; the env section is validated and filled with its defaults."""
+    if "algo" in data:
+        learner_class(data["algo"] if isinstance(data["algo"], str) else repr(data["algo"]))
+    data = {k: v for k, v in data.items() if k != "provenance"}
+    cfg = validate(RunConfig, data)
+    cfg.env = env_config(cfg.env).model_dump()
+    return cfg
+
+
+def load_config(path: str | Path | None, overrides: list[str] = (), base: dict | None = None) -> RunConfig:
+    data = dict(base or {})
+    if path is not None:
+        data = deep_merge(data, load_yaml(path))
+    return resolve_config(deep_merge(data, parse_overrides(list(overrides))))
+
+
+# -- provenance -------------------------------------------------------------------------------------
+def _git(*args: str) -> str | None:
+    try:
+        out = subprocess.run(["git", *args], cwd=Path(__file__).resolve().parent, capture_output=True,
+                             text=True, timeout=10)
+    except (OSError, subprocess.TimeoutExpired):
+        return None
+    return out.stdout.strip() if out.returncode == 0 else None
+
+
+def provenance() -> dict[str, Any]:
+    """Commit (and whether the tree had uncommitted changes), package versions, machine."""
+    versions = {}
+    for name in PACKAGES:
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            versions[name] = None
+    status = _git("status", "--porcelain", "--untracked-files=no")
+    return {
+        "commit": _git("rev-parse", "HEAD"),
+        "dirty": None if status is None else bool(status),
+        "python": platform.python_version(),
+        "versions": versions,
+        "cpu_count": os.cpu_count(),
+        "device": "cpu",
+        "torch_threads": torch.get_num_threads(),
+        "platform": platform.platform(),
+        "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "argv": sys.argv,
+    }
+
+
+# -- atomic writes ----------------------------------------------------------------------------------
+def _tmp(path: Path) -> Path:
+    return path.with_name(f".{path.name}.{os.getpid()}.tmp")
+
+
+def _replace_atomically(path: Path, write) -> None:
+    """``write(tmp)``, then rename over ``path``; a failed write (a full disk) keeps the old file."""
+    tmp = _tmp(path)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise RunError(f"could not write {path} ({exc.strerror or exc}); the previous {path.name} is kept") from None
+
+
+def atomic_write_text(text: str, path: Path) -> None:
+    _replace_atomically(Path(path), lambda tmp: tmp.write_text(text))
+
+
+def atomic_save(obj: Any, path: Path) -> None:
+    """torch.save to a temporary file in the same directory, then os.replace (atomic on POSIX)."""
+    _replace_atomically(Path(path), lambda tmp: torch.save(obj, tmp))
+
+
+def read_checkpoint(path: Path) -> dict[str, Any]:
+    """A checkpoint written by :meth:`RunDir.save_checkpoint`; anything else is a one-line error."""
+    if not path.is_file():
+        raise ConfigError(f"no checkpoint in {path.parent} (expected {path.name})")
+    try:
+        state = torch.load(path, weights_only=False, map_location="cpu")
+    except Exception as exc:  # a torn, empty or foreign file: pickle, zip and torch errors alike
+        raise ConfigError(f"{path} is not a readable checkpoint ({type(exc).__name__}); "
+                          "it may be damaged: delete it to restart the run") from None
+    if not isinstance(state, dict) or not {"learner", "counters"} <= state.keys():
+        raise ConfigError(f"{path} is not an avgm-arms checkpoint")
+    return state
+
+
+# -- the run directory ------------------------------------------------------------------------------
+def _check_creatable(path: Path, flag: str) -> None:
+    """``path`` can be a directory of ours: not a file, not under a file, writable."""
+    if path.exists() and not path.is_dir():
+        raise ConfigError(f"{flag}: '{path}' is a file, not a directory")
+    for parent in path.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise ConfigError(f"{flag}: '{path}' lies under '{parent}', which is a file")
+            target = path if path.exists() else parent
+            if not os.access(target, os.W_OK | os.X_OK):
+                raise ConfigError(f"{flag}: '{target}' is not writable")
+            return
+
+
+class RunDir:
+    """One run's directory, locked for writing by this process. Open with :meth:`create` or :meth:`open`."""
+
+    OWN = ("config.yaml", "metrics.csv", "summary.json", "checkpoint.pt", "tb", "recordings", ".lock")
+
+    def __init__(self, path: Path):
+        self.path = Path(path)
+        self._lock_file = None
+
+    # -- opening ------------------------------------------------------------------------------------
+    @classmethod
+    def create(cls, path: str | Path | None, default: Path) -> RunDir:
+        """A new run in ``path`` (``--out``) or a fresh folder named after ``default``.
+
+        An existing run with a checkpoint is refused (``--resume`` continues it); a run killed
+        before its first checkpoint is started again; a folder of other files is refused.
+        """
+        if path is None:
+            return cls._fresh(default)
+        run = cls(Path(path))
+        _check_creatable(run.path, "--out")
+        if run.path.is_dir():
+            names = {p.name for p in run.path.iterdir()}
+            foreign = sorted(names - set(cls.OWN))
+            if foreign or (names - {".lock"} and not run.config_path.is_file()):
+                raise ConfigError(f"--out: {run.path} holds files that are not an avgm-arms run "
+                                  f"({', '.join(foreign[:3]) or 'no config.yaml'}); choose a new directory")
+        try:
+            run.path.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise ConfigError(f"--out: cannot create '{run.path}' ({exc.strerror})") from None
+        run.lock()
+        if run.checkpoint.exists():
+            raise ConfigError(f"--out: {run.path} already holds a run; use --resume {run.path} to continue it")
+        run.clear()  # a run killed before its first checkpoint starts again from nothing
+        return run
+
+    @classmethod
+    def _fresh(cls, default: Path) -> RunDir:
+        default.parent.mkdir(parents=True, exist_ok=True)
+        for k in range(1, 1000):
+            path = default if k == 1 else default.with_name(f"{default.name}-{k}")
+            try:
+                path.mkdir()
+            except FileExistsError:
+                continue
+            run = cls(path)
+            run.lock()
+            return run
+        raise ConfigError(f"--out: could not find a free run directory next to {default}")
+
+    @classmethod
+    def open(cls, path: str | Path, flag: str = "--resume") -> RunDir:
+        """An existing run (``--resume``, ``eval``, ``record``): it must hold a config.yaml."""
+        run = cls(Path(path))
+        if not run.path.is_dir():
+            raise ConfigError(f"{flag}: '{run.path}' is not a directory")
+        if not run.config_path.is_file():
+            raise ConfigError(f"{flag}: {run.path} holds no config.yaml (not a run directory)")
+        return run
+
+    def lock(self) -> None:
+        """Hold ``.lock`` for the life of this process: a second writer gets a one-line error."""
+        try:
+            f = (self.path / ".lock").open("a+")
+        except OSError as exc:
+            raise ConfigError(f"{self.path}: cannot write ({exc.strerror})") from None
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as exc:
+            f.close()
+            if exc.errno in (errno.EAGAIN, errno.EACCES):
+                raise ConfigError(f"{self.path} is being written by another avgm-arms train; "
+                                  "wait for it or choose another --out") from None
+            raise
+        f.seek(0), f.truncate(), f.write(f"{os.getpid()}\n"), f.flush()
+        self._lock_file = f
+
+    def clear(self) -> None:
+        """Remove what an unfinished run without a checkpoint left (rows and events from step 0)."""
+        import shutil
+
+        for name in ("metrics.csv", "summary.json"):
+            (self.path / name).unlink(missing_ok=True)
+        shutil.rmtree(self.path / "tb", ignore_errors=True)
+
+    # -- files ----------------------------------------------------------------------------------------
+    @property
+    def config_path(self) -> Path:
+        return self.path / "config.yaml"
+
+    @property
+    def checkpoint(self) -> Path:
+        return self.path / "checkpoint.pt"
+
+    @property
+    def metrics(self) -> Path:
+        return self.path / "metrics.csv"
+
+    def saved_config(self) -> dict[str, Any]:
+        return load_yaml(self.config_path)
+
+    def write_config(self, cfg: RunConfig) -> None:
+        data = cfg.model_dump()
+        data["provenance"] = provenance()
+        atomic_write_text(yaml.safe_dump(data, sort_keys=False), self.config_path)
+
+    def write_summary(self, summary: dict[str, Any]) -> None:
+        text = json.dumps({**summary, "provenance": provenance()}, indent=2, allow_nan=False)
+        atomic_write_text(text + "\n", self.path / "summary.json")
+
+    def append_metrics(self, row: dict[str, Any], columns: tuple[str, ...]) -> None:
+        new = not self.metrics.exists()
+        with self.metrics.open("a", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=columns)
+            if new:
+                w.writeheader()
+            w.writerow(row)
+
+    def cut_metrics(self, last_step: int) -> None:
+        """Drop rows after ``last_step`` (written after the checkpoint a resume starts from)."""
+        if not self.metrics.exists():
+            return
+        lines = self.metrics.read_text().splitlines(keepends=True)
+        rows = list(csv.DictReader(io.StringIO("".join(lines))))
+        keep = sum(1 for r in rows if float(r["env_steps"]) <= last_step)
+        if keep < len(rows):
+            atomic_write_text("".join(lines[: keep + 1]), self.metrics)
+
+    def tensorboard(self, purge_after: int | None = None):
+        """A SummaryWriter; after a resume, TensorBoard hides the events past the checkpoint."""
+        from torch.utils.tensorboard import SummaryWriter
+
+        purge = None if purge_after is None else purge_after + 1
+        return SummaryWriter(str(self.path / "tb"), purge_step=purge)
+
+    def save_checkpoint(self, state: dict[str, Any]) -> None:
+        atomic_save({"format": CHECKPOINT_FORMAT, **state}, self.checkpoint)
+
+    def load_checkpoint(self) -> dict[str, Any]:
+        return read_checkpoint(self.checkpoint)
+
+
+def check_resume_compatible(saved: RunConfig, new: RunConfig) -> None:
+    """A resumed run keeps its networks: ``algo``, ``model``, the algorithm's options and the task's
+    shape cannot change (the budget, schedule and reward may)."""
+    if new.algo != saved.algo:
+        raise ConfigError(f"--resume: algo cannot change (the run is {saved.algo}, got {new.algo}); "
+                          "start a new run with --out")
+    key = learner_class(saved.algo).config_key
+    fixed = ["model"] + ([key] if key else [])
+    for section in fixed:
+        old, now = getattr(saved, section).model_dump(), getattr(new, section).model_dump()
+        changed = sorted(k for k in old if old[k] != now[k])
+        if changed:
+            raise ConfigError(f"--resume: {section}.{changed[0]} cannot change ({old[changed[0]]!r} -> "
+                              f"{now[changed[0]]!r}): the checkpoint's networks depend on it")
+    for field in ("task", "n_arms", "n_agents", "max_neighbours"):
+        if saved.env.get(field) != new.env.get(field):
+            raise ConfigError(f"--resume: env.{field} cannot change ({saved.env.get(field)!r} -> "
+                              f"{new.env.get(field)!r}): the checkpoint's networks depend on it")
+
+
+def load_run(run_dir: str | Path) -> tuple[Any, Any]:
+    """A run directory's (env, learner) with the learner restored from its latest checkpoint."""
+    run = RunDir.open(run_dir, flag="RUN")
+    cfg = resolve_config(run.saved_config())
+    env = env_from_config(env_config(cfg.env))
+    learner = learner_class(cfg.algo)(env.info, cfg)
+    state = run.load_checkpoint()
+    try:
+        learner.load_state_dict(state["learner"])
+    except (RuntimeError, KeyError) as err:  # a checkpoint written by another version of the networks
+        first = str(err).strip().splitlines()[-1].strip()
+        raise ConfigError(f"{run.checkpoint} does not match this version's {cfg.algo} networks: {first}") from None
+    return env, learner

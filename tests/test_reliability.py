@@ -1,0 +1,343 @@
+"""What a hostile but realistic user does to a run: kills, resumes, bad paths, bad files, bad values.
+
+Every case ends in the run reproducing the uninterrupted one, or in one line on stderr naming what is
+wrong, with no file lost or torn.
+"""
+
+import csv
+import errno
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+from avgm_arms.cli import main
+from avgm_arms.run import RunDir
+from avgm_arms.train import Trainer, train
+
+MATRIX = "configs/matrix.yaml"
+SMALL = ["train.progress=false", "algo=qmix", "train.eval_interval=200", "train.checkpoint_interval=400"]
+
+
+def rows(run_dir: Path) -> list[dict]:
+    with (run_dir / "metrics.csv").open() as f:
+        return [{k: v for k, v in r.items() if k != "wall_time"} for r in csv.DictReader(f)]
+
+
+def cli(argv: list[str]) -> int:
+    """The exit status of ``avgm-arms ARGV`` (argparse's own errors exit through SystemExit)."""
+    try:
+        return main(argv)
+    except SystemExit as exc:
+        return exc.code
+
+
+def one_line_error(capsys, code, needle: str, expect: int = 2) -> str:
+    assert code == expect
+    err = capsys.readouterr().err.strip()
+    assert needle in err, err
+    assert len(err.splitlines()) == 1 and "Traceback" not in err, err
+    return err
+
+
+def die_after_eval_at(monkeypatch, step: int) -> None:
+    """Make the trainer die (like SIGKILL: no handler runs) right after the evaluation at ``step``."""
+    real = Trainer.evaluate_and_log
+
+    def evaluate_and_log(self, bar):
+        real(self, bar)
+        if self.env_steps >= step:
+            raise SystemExit("killed")
+
+    monkeypatch.setattr(Trainer, "evaluate_and_log", evaluate_and_log)
+
+
+def tb_steps(run_dir: Path, tag: str) -> list[int]:
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    acc = EventAccumulator(str(run_dir / "tb"))
+    acc.Reload()
+    return [e.step for e in acc.Scalars(tag)]
+
+
+# -- 1, 2: kills and resumes ------------------------------------------------------------------------
+def test_resume_after_a_kill_past_the_checkpoint_leaves_no_duplicate_rows(tmp_path, monkeypatch):
+    full = train(MATRIX, SMALL + ["env_steps=1200"], out=tmp_path / "full")
+    with monkeypatch.context() as m:
+        die_after_eval_at(m, 600)  # rows at 200, 400, 600 written; the checkpoint is at 400
+        with pytest.raises(SystemExit):
+            train(MATRIX, SMALL + ["env_steps=1200"], out=tmp_path / "cut")
+    assert [r["env_steps"] for r in rows(tmp_path / "cut")] == ["200", "400", "600"]
+    resumed = train(None, [], resume=tmp_path / "cut")
+    assert rows(tmp_path / "cut") == rows(tmp_path / "full")
+    assert {k: v for k, v in resumed.items() if k != "wall_seconds"} == \
+        {k: v for k, v in full.items() if k != "wall_seconds"}
+    # TensorBoard hides the events the dead process wrote after the checkpoint
+    steps = tb_steps(tmp_path / "cut", "eval/eval_success_rate")
+    assert steps == sorted(set(steps)) == tb_steps(tmp_path / "full", "eval/eval_success_rate")
+
+
+def test_a_run_killed_before_its_first_checkpoint_starts_again(tmp_path, monkeypatch, capsys):
+    args = SMALL + ["env_steps=800", "train.checkpoint_interval=800"]
+    fresh = train(MATRIX, args, out=tmp_path / "fresh")
+    for how in ("resume", "out"):
+        run = tmp_path / how
+        with monkeypatch.context() as m:
+            die_after_eval_at(m, 400)
+            with pytest.raises(SystemExit):
+                train(MATRIX, args, out=run)
+        assert not (run / "checkpoint.pt").exists() and len(rows(run)) == 2
+        if how == "resume":
+            assert cli(["train", "--resume", str(run)]) == 0
+        else:
+            assert cli(["train", MATRIX, *args, "--out", str(run)]) == 0
+        assert rows(run) == rows(tmp_path / "fresh")
+        assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["success_rate"] == fresh["success_rate"]
+
+
+def test_resume_takes_overrides_after_the_directory(tmp_path, capsys):
+    train(MATRIX, SMALL + ["env_steps=400"], out=tmp_path / "run")
+    assert cli(["train", "--resume", str(tmp_path / "run"), "env_steps=800"]) == 0
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["env_steps"] == 800
+
+
+def test_grid_sweep_checkpoints_during_the_run():
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
+    import grid_sweep
+
+    assert grid_sweep.TRAIN["train.checkpoint_interval"] <= 30_000  # runs are 60k-330k steps long
+
+
+# -- 4, 5: bad checkpoints and incompatible resumes ------------------------------------------------
+@pytest.fixture(scope="module")
+def finished_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("finished") / "run"
+    train(MATRIX, SMALL + ["env_steps=400"], out=out)
+    return out
+
+
+@pytest.mark.parametrize("content", [b"", b"not a checkpoint at all", "torch-dict"])
+@pytest.mark.parametrize("command", ["resume", "eval", "record"])
+def test_a_damaged_or_foreign_checkpoint_is_one_line(finished_run, tmp_path, capsys, content, command):
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(finished_run, run)
+    if content == "torch-dict":
+        torch.save({"weights": torch.zeros(3)}, run / "checkpoint.pt")
+    else:
+        (run / "checkpoint.pt").write_bytes(content)
+    argv = {"resume": ["train", "--resume", str(run), "env_steps=800"], "eval": ["eval", str(run)],
+            "record": ["record", str(run), "--out", str(tmp_path / "x.rrd")]}[command]
+    one_line_error(capsys, cli(argv), "checkpoint")
+    assert not (tmp_path / "x.rrd").exists()
+
+
+@pytest.mark.parametrize("override,needle", [
+    ("algo=vdn", "algo cannot change"),
+    ("env.n_agents=3", "env.n_agents cannot change"),
+    ("model.hidden=32", "model.hidden cannot change"),
+])
+def test_resume_cannot_change_the_networks(finished_run, tmp_path, capsys, override, needle):
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(finished_run, run)
+    before = (run / "metrics.csv").read_text()
+    one_line_error(capsys, cli(["train", "--resume", str(run), override, "env_steps=800"]), needle)
+    assert (run / "metrics.csv").read_text() == before
+
+
+def test_resume_with_out_is_refused(finished_run, capsys):
+    one_line_error(capsys, cli(["train", "--resume", str(finished_run), "--out", "elsewhere"]), "--out and --resume")
+
+
+# -- 6, 7, 8: where a run may be written -----------------------------------------------------------
+def test_out_that_is_a_file_or_under_a_file(tmp_path, capsys):
+    f = tmp_path / "file"
+    f.write_text("mine")
+    one_line_error(capsys, cli(["train", MATRIX, "--out", str(f)]), "is a file")
+    one_line_error(capsys, cli(["train", MATRIX, "--out", str(f / "run")]), "which is a file")
+    assert f.read_text() == "mine"
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes anywhere")
+def test_out_not_writable(tmp_path, capsys):
+    locked = tmp_path / "locked"
+    locked.mkdir(mode=0o500)
+    one_line_error(capsys, cli(["train", MATRIX, "--out", str(locked / "run")]), "not writable")
+
+
+def test_out_with_the_users_own_files_is_refused_and_untouched(tmp_path, capsys):
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "metrics.csv").write_text("my,data\n1,2\n")
+    (mine / "notes.txt").write_text("keep me")
+    one_line_error(capsys, cli(["train", MATRIX, "--out", str(mine)]), "not an avgm-arms run")
+    assert (mine / "metrics.csv").read_text() == "my,data\n1,2\n" and (mine / "notes.txt").read_text() == "keep me"
+    assert sorted(p.name for p in mine.iterdir()) == ["metrics.csv", "notes.txt"]
+
+
+def test_two_trainings_cannot_share_a_directory(tmp_path, capsys):
+    run = tmp_path / "run"
+    holder = RunDir.create(run, tmp_path / "unused")  # another process would hold this lock
+    try:
+        code = subprocess.run([sys.executable, "-m", "avgm_arms.cli", "train", MATRIX, "--out", str(run)],
+                              capture_output=True, text=True)
+        assert code.returncode == 2 and "being written by another" in code.stderr
+        assert len(code.stderr.strip().splitlines()) == 1
+    finally:
+        holder._lock_file.close()
+
+
+def test_default_run_directories_started_in_the_same_second_differ(tmp_path):
+    default = tmp_path / "runs" / "matrix__qmix__0__20261215-120000"
+    a, b = RunDir.create(None, default), RunDir.create(None, default)
+    assert a.path != b.path and a.path.is_dir() and b.path.is_dir()
+
+
+# -- 9: values that would train on NaN -------------------------------------------------------------
+@pytest.mark.parametrize("override,needle", [
+    ("train.lr=.inf", "train.lr"),
+    ("train.lr=.nan", "train.lr"),
+    ("env.reward=.inf", "env.reward"),
+    ("env_steps=true", "env_steps"),
+    ("env_steps=1e3", "env_steps"),
+    ("seed=99999999999999999999", "seed"),
+    ("env.seed=-1", "env.seed"),
+])
+def test_values_that_cannot_train_are_refused(tmp_path, capsys, override, needle):
+    one_line_error(capsys, cli(["train", MATRIX, override, "--out", str(tmp_path / "x")]), needle)
+    assert not (tmp_path / "x").exists()
+
+
+def test_colift_non_finite_force_names_the_field(capsys):
+    one_line_error(capsys, cli(["rollout", "configs/colift_2arms.yaml", "env.lift_force=.inf"]), "env.lift_force")
+
+
+def test_a_non_finite_loss_stops_the_run_naming_the_step(tmp_path, monkeypatch, capsys):
+    from avgm_arms.learners.qmix import QMIXLearner
+
+    real = QMIXLearner.update
+
+    def update(self, batch):
+        out = real(self, batch)
+        return {**out, "td_loss": float("nan")} if self.updates >= 3 else out
+
+    monkeypatch.setattr(QMIXLearner, "update", update)
+    err = one_line_error(capsys, cli(["train", MATRIX, *SMALL, "--out", str(tmp_path / "run")]),
+                         "td_loss is nan at update 3", expect=1)
+    assert "env step" in err
+    assert not (tmp_path / "run" / "summary.json").exists()
+
+
+# -- 10, 11: recordings ------------------------------------------------------------------------------
+@pytest.mark.parametrize("hz", ["0", "nan", "-5", "inf"])
+def test_bad_hz_keeps_an_older_recording(tmp_path, capsys, hz):
+    old = tmp_path / "old.rrd"
+    old.write_bytes(b"an older recording")
+    one_line_error(capsys, cli(["record", "configs/colift_2arms.yaml", "--hz", hz, "--out", str(old)]), "--hz")
+    assert old.read_bytes() == b"an older recording" and not list(tmp_path.glob("*.part"))
+
+
+def test_a_recording_that_fails_before_any_episode_keeps_an_older_file(tmp_path):
+    from avgm_arms.envs import make_env
+    from avgm_arms.recording import record_episodes
+
+    old = tmp_path / "old.rrd"
+    old.write_bytes(b"an older recording")
+    env = make_env("matrix")
+
+    class Broken(Exception):
+        pass
+
+    def reset(*a, **k):
+        raise Broken
+
+    env.reset = reset
+    with pytest.raises(Broken):
+        record_episodes(env, lambda obs, infos: ({}, {}), old, episodes=1)
+    assert old.read_bytes() == b"an older recording" and not list(tmp_path.glob("*.part"))
+
+
+def test_record_out_that_is_a_directory(tmp_path, capsys):
+    d = tmp_path / "dir.rrd"
+    d.mkdir()
+    one_line_error(capsys, cli(["record", "configs/matrix.yaml", "--policy", "random", "--out", str(d)]),
+                   "is a directory")
+    assert list(tmp_path.rglob("*.part")) == []
+
+
+# -- 12: a full disk ---------------------------------------------------------------------------------
+def test_a_full_disk_during_a_checkpoint_keeps_the_old_one(finished_run, tmp_path, monkeypatch, capsys):
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(finished_run, run)
+    before = (run / "checkpoint.pt").read_bytes()
+
+    def full(obj, f, *a, **k):
+        Path(f).write_bytes(b"half")
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(torch, "save", full)
+    one_line_error(capsys, cli(["train", "--resume", str(run), "env_steps=800"]), "No space left", expect=1)
+    assert (run / "checkpoint.pt").read_bytes() == before and not list(run.glob(".*.tmp"))
+
+
+# -- 13: SIGTERM is Ctrl-C ----------------------------------------------------------------------------
+def test_sigterm_stops_training_with_a_message_and_resumes(tmp_path):
+    run = tmp_path / "run"
+    args = [sys.executable, "-m", "avgm_arms.cli", "train", MATRIX, *SMALL, "env_steps=200000",
+            "train.checkpoint_interval=200", "--out", str(run)]
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while not (run / "checkpoint.pt").exists() and time.time() < deadline:
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "interrupted at env step" in err and f"--resume {run}" in err and "Traceback" not in err
+    ckpt = torch.load(run / "checkpoint.pt", weights_only=False)
+    steps = [int(r["env_steps"]) for r in rows(run)]
+    assert steps == sorted(set(steps))  # rows past the checkpoint are cut back on resume
+    done = subprocess.run([sys.executable, "-m", "avgm_arms.cli", "train", "--resume", str(run),
+                           f"env_steps={ckpt['counters']['env_steps'] + 400}"], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    steps = [int(r["env_steps"]) for r in rows(run)]
+    assert steps == sorted(set(steps))
+
+
+def test_sigterm_during_record_keeps_the_episodes_recorded(tmp_path):
+    out = tmp_path / "long.rrd"
+    proc = subprocess.Popen([sys.executable, "-m", "avgm_arms.cli", "record", "configs/colift_2arms.yaml",
+                             "--policy", "random", "--episodes", "500", "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    part = tmp_path / "long.rrd.part"
+    deadline = time.time() + 120
+    while not (part.exists() and part.stat().st_size > 100_000) and time.time() < deadline:
+        time.sleep(0.2)  # a few episodes are in
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130 and "interrupted" in err and "Traceback" not in err
+    assert out.is_file() and not (tmp_path / "long.rrd.part").exists()
+
+
+# -- smaller misuses ---------------------------------------------------------------------------------
+@pytest.mark.parametrize("argv,needle", [
+    (["eval", "RUN", "--episodes", "0"], "positive integer"),
+    (["eval", "RUN", "--episodes", "-3"], "positive integer"),
+    (["rollout", MATRIX, "--policy", "random", "--episodes", "-1"], "positive integer"),
+    (["rollout", MATRIX, "--policy", "random", "--seed", "99999999999999999999"], "--seed"),
+    (["rollout", MATRIX, "algo=qmix", "--policy", "random"], "only env.<field>=value"),
+])
+def test_small_misuses_are_one_line(finished_run, capsys, argv, needle):
+    argv = [str(finished_run) if a == "RUN" else a for a in argv]
+    one_line_error(capsys, cli(argv), needle)
+
