@@ -341,3 +341,32 @@ def test_small_misuses_are_one_line(finished_run, capsys, argv, needle):
     argv = [str(finished_run) if a == "RUN" else a for a in argv]
     one_line_error(capsys, cli(argv), needle)
 
+
+
+@pytest.mark.parametrize("task", ["matrix", "colift", "grid_lift"])
+def test_state_before_reset_is_a_clear_error(task):
+    from avgm_arms.envs import make_env
+
+    with pytest.raises(RuntimeError, match=r"state\(\) called before reset\(\)"):
+        make_env(task).state()
+
+
+@pytest.mark.parametrize("task", ["matrix", "colift", "grid_lift"])
+def test_an_env_pickles_with_its_random_stream(task):
+    """Process pools and Ray ship envs by pickle: the copy continues the original's generator."""
+    import pickle
+
+    import numpy as np
+
+    from avgm_arms.envs import make_env
+
+    env = make_env(task, seed=3)
+    env.reset()
+    env.step({a: 0 for a in env.possible_agents})
+    twin = pickle.loads(pickle.dumps(env))
+    assert twin.agents == []  # between episodes: the simulator is rebuilt, not copied
+    for _ in range(2):
+        (obs_a, _), (obs_b, _) = env.reset(), twin.reset()
+        for a in env.possible_agents:
+            np.testing.assert_array_equal(obs_a[a], obs_b[a])
+        np.testing.assert_array_equal(env.state(), twin.state())

@@ -113,6 +113,18 @@ class TeamEnv(ParallelEnv):
             self.agents = []
         return obs, rewards, bool(terminated), bool(truncated), infos
 
+    def state(self) -> np.ndarray:
+        """The global state (``state_space``) for a centralised critic; defined from the first reset()."""
+        if not hasattr(self, "_rng"):
+            raise RuntimeError("state() called before reset(); call reset() first")
+        return self._state()
+
+    def __reduce__(self):
+        """Pickle the config and the random generator, not the simulator (MuJoCo's rollout and
+        MAgent2's C handles do not pickle): the copy is a new env between episodes, so ``reset()``
+        without a seed draws what the original's next ``reset()`` would (process pools, Ray)."""
+        return _unpickle, (type(self), self.cfg, getattr(self, "_rng", None))
+
     def _check_running(self) -> None:
         if not self.agents:
             raise RuntimeError("step() called on a finished episode; call reset() first")
@@ -160,3 +172,14 @@ class TeamEnv(ParallelEnv):
     def _step(self, actions: np.ndarray):
         """Return obs (N, obs_dim), rewards (N,), terminated, truncated, infos."""
         raise NotImplementedError
+
+    def _state(self) -> np.ndarray:
+        """The task's global state (state_dim,)."""
+        raise NotImplementedError
+
+
+def _unpickle(cls, cfg, rng):
+    env = cls(cfg)
+    if rng is not None:
+        env._rng = rng
+    return env

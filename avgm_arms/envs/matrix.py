@@ -87,7 +87,7 @@ class Env(TeamEnv):
         row = np.array([1.0, self._t / self.cfg.episode_limit], dtype=np.float32)
         return np.tile(row, (self.cfg.n_agents, 1))
 
-    def state(self) -> np.ndarray:
+    def _state(self) -> np.ndarray:
         return np.array([1.0, self._t / self.cfg.episode_limit], dtype=np.float32)
 
     def _infos(self, actions: np.ndarray | None) -> dict:

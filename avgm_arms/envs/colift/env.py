@@ -179,7 +179,7 @@ class Env(TeamEnv):
             feats = np.concatenate([feats, np.zeros((n, k - feats.shape[1], NEIGHBOUR_FEATURES))], axis=1)
         return np.concatenate([own, feats.reshape(n, -1)], axis=1).astype(np.float32)
 
-    def state(self) -> np.ndarray:
+    def _state(self) -> np.ndarray:
         ph = self.physics
         arms = np.concatenate([
             ph.joint_pos, ph.joint_vel, ph.suction[:, None], self._at_handle()[:, None],

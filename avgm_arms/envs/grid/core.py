@@ -249,7 +249,7 @@ class GridEnv(TeamEnv):
         feats = np.concatenate([coords, hp, self._eye[self._last_action], near.reshape(n, -1)], axis=1)
         return np.concatenate([self._views, feats], axis=1).astype(np.float32)
 
-    def state(self) -> np.ndarray:
+    def _state(self) -> np.ndarray:
         mm = self.world.get_global_minimap(self.size, self.size).ravel()
         if not self.lethal:
             return mm.astype(np.float32)
