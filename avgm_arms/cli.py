@@ -92,7 +92,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 def cmd_eval(args: argparse.Namespace) -> int:
     from avgm_arms.train import evaluate_dir
 
-    print(json.dumps(evaluate_dir(args.run_dir, args.episodes)), flush=True)
+    print(json.dumps(evaluate_dir(args.run_dir, args.episodes, args.overrides)), flush=True)
     return 0
 
 
@@ -117,7 +117,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("record", help="record episodes to a Rerun .rrd file")
     p.add_argument("source", help="a run directory (latest checkpoint, greedy) or a config / task name")
-    p.add_argument("overrides", nargs="*", help="env.<field>=value overrides (config sources)")
+    p.add_argument("overrides", nargs="*", help="env.<field>=value overrides (a run: play it on another env)")
     p.add_argument("--policy", default=None, choices=("scripted", "random"), help="config sources only")
     p.add_argument("--episodes", type=positive_int, default=1)
     p.add_argument("--out", required=True, help="output .rrd path")
@@ -134,6 +134,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("eval", help="greedy evaluation of a run's checkpoint, printed as JSON")
     p.add_argument("run_dir", help="a run directory written by train")
+    p.add_argument("overrides", nargs="*", help="env.<field>=value: evaluate on another env (env.n_arms=5)")
     p.add_argument("--episodes", type=positive_int, default=None, help="default: the run's eval_episodes")
     p.set_defaults(func=cmd_eval)
 
@@ -145,7 +146,14 @@ def _interrupt(signum, frame):
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args, extra = parser.parse_known_args(argv)
+    # key=value overrides may follow the options too (`eval RUN --episodes 8 env.n_arms=4`)
+    unknown = [e for e in extra if e.startswith("-") or "=" not in e]
+    if unknown or (extra and not hasattr(args, "overrides")):
+        parser.error(f"unrecognized arguments: {' '.join(unknown or extra)}")
+    if extra:
+        args.overrides = [*(args.overrides or []), *extra]
     previous = signal.signal(signal.SIGTERM, _interrupt)
     try:
         return args.func(args)

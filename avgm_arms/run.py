@@ -328,16 +328,49 @@ def check_resume_compatible(saved: RunConfig, new: RunConfig) -> None:
                               f"{new.env.get(field)!r}): the checkpoint's networks depend on it")
 
 
-def load_run(run_dir: str | Path) -> tuple[Any, Any]:
-    """A run directory's (env, learner) with the learner restored from its latest checkpoint."""
+def env_overrides(overrides: list[str], command: str) -> dict[str, Any]:
+    """``env.<field>=value`` arguments of eval / record (a trained policy on another env)."""
+    parsed = parse_overrides(list(overrides))
+    other = sorted(set(parsed) - {"env"})
+    if other:
+        raise ConfigError(f"{command}: only env.<field>=value overrides apply to a trained run; got '{other[0]}'")
+    return parsed.get("env", {})
+
+
+def load_run(run_dir: str | Path, overrides: list[str] = ()) -> tuple[Any, Any]:
+    """A run directory's (env, learner) with the learner restored from its latest checkpoint.
+
+    ``overrides`` (``env.n_arms=5`` ...) build another env for the trained policy (zero-shot transfer):
+    the agents share one network, so any agent count works as long as each agent's observation and
+    actions keep their sizes and no agent-id input ties the network to the trained count.
+    """
     run = RunDir.open(run_dir, flag="RUN")
     cfg = resolve_config(run.saved_config())
-    env = env_from_config(env_config(cfg.env))
-    learner = learner_class(cfg.algo)(env.info, cfg)
+    trained_env = env_from_config(env_config(cfg.env))
+    learner = learner_class(cfg.algo)(trained_env.info, cfg)
     state = run.load_checkpoint()
     try:
         learner.load_state_dict(state["learner"])
     except (RuntimeError, KeyError) as err:  # a checkpoint written by another version of the networks
         first = str(err).strip().splitlines()[-1].strip()
         raise ConfigError(f"{run.checkpoint} does not match this version's {cfg.algo} networks: {first}") from None
+    changes = env_overrides(overrides, "RUN")
+    if not changes:
+        return trained_env, learner
+    env = env_from_config(env_config(deep_merge(cfg.env, changes)))
+    check_transfer(trained_env.info, env.info, cfg)
     return env, learner
+
+
+def check_transfer(trained, target, cfg: RunConfig) -> None:
+    """Refuse, in one line, an env whose agents the trained networks cannot act for."""
+    where = f"the run was trained with {trained.n_agents} agents"
+    if target.obs_dim != trained.obs_dim:
+        raise ConfigError(f"env: each agent's observation has {target.obs_dim} values here and "
+                          f"{trained.obs_dim} in training ({where}); the agent network takes {trained.obs_dim}")
+    if target.action_names != trained.action_names:
+        raise ConfigError(f"env: the actions differ from training ({', '.join(target.action_names)} vs "
+                          f"{', '.join(trained.action_names)})")
+    if cfg.model.agent_id and target.n_agents != trained.n_agents:
+        raise ConfigError(f"env: the run's networks take a one-hot agent id of {trained.n_agents} agents "
+                          f"(model.agent_id), so they cannot act for {target.n_agents}")

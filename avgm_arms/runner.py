@@ -51,7 +51,7 @@ class Runner:
         lone = np.zeros(n_envs)
         energy = np.zeros(n_envs)
         steps = np.zeros(n_envs, int)
-        hidden = learner.init_hidden(n_envs)
+        hidden = learner.init_hidden(n_envs, n)
         for t in range(limit):
             acts, hidden = learner.act(torch.from_numpy(data["obs"][:, t]), hidden, epsilon, generator)
             acts = acts.numpy()

@@ -287,11 +287,13 @@ def train(config: str | Path | None, overrides: list[str] = (), out: str | Path 
     return Trainer(cfg, RunDir.create(out, default_run_dir(cfg))).train()
 
 
-def evaluate_dir(run_dir: str | Path, episodes: int | None = None) -> dict[str, Any]:
-    """``avgm-arms eval``: the greedy evaluation of a run's latest checkpoint."""
-    env, learner = load_run(run_dir)
+def evaluate_dir(run_dir: str | Path, episodes: int | None = None, overrides: list[str] = ()) -> dict[str, Any]:
+    """``avgm-arms eval``: the greedy evaluation of a run's latest checkpoint, on its own env or, with
+    ``env.<field>=value`` overrides, on another (``env.n_arms=5``: zero-shot transfer)."""
+    env, learner = load_run(run_dir, overrides)
     cfg = learner.cfg
     env_cfg = env.cfg
     runner = Runner(lambda: env_from_config(env_cfg), cfg.train.n_envs)
     result = evaluate(learner, runner, cfg.seed, episodes or cfg.train.eval_episodes)
-    return {"run_dir": str(run_dir), "algo": cfg.algo, "seed": cfg.seed, **result}
+    return {"run_dir": str(run_dir), "algo": cfg.algo, "seed": cfg.seed, "n_agents": env.info.n_agents,
+            **({"env": dict(sorted(env_cfg.model_dump().items()))} if overrides else {}), **result}

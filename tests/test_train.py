@@ -135,3 +135,45 @@ def test_eval_of_a_mismatched_checkpoint_is_a_clear_error(tmp_path, capsys):
     assert main(["eval", str(tmp_path / "run")]) == 2
     err = capsys.readouterr().err
     assert "does not match" in err and "Traceback" not in err
+
+
+# -- zero-shot transfer: a trained policy on another agent count ------------------------------------
+def test_eval_and_record_on_another_agent_count(tmp_path, capsys):
+    """The agents share one network, so a 2-arm policy acts for 3 arms (eval and record)."""
+    pytest.importorskip("mujoco")
+    run = tmp_path / "colift"
+    train("configs/colift_2arms.yaml", QUIET + ["env_steps=40", "train.n_envs=2", "train.batch_size=2",
+                                                "train.learning_starts=2", "train.eval_episodes=2",
+                                                "env.max_steps=5"], out=run)
+    assert main(["eval", str(run), "--episodes", "2", "env.n_arms=3", "env.min_lifters=2"]) == 0
+    ev = json.loads(capsys.readouterr().out)
+    assert ev["n_agents"] == 3 and ev["env"]["n_arms"] == 3 and ev["episodes"] == 2
+    out = tmp_path / "three.rrd"
+    assert main(["record", str(run), "env.n_arms=3", "--out", str(out)]) == 0
+    assert out.is_file()
+
+
+def test_transfer_the_networks_cannot_take_is_one_line(tmp_path, capsys):
+    run = tmp_path / "ids"
+    train(MATRIX, QUIET + ["env_steps=200", "model.agent_id=true"], out=run)
+    assert main(["eval", str(run), "env.n_agents=3", "env.min_cooperators=2"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "one-hot agent id of 2 agents" in err and len(err.splitlines()) == 1
+    assert main(["eval", str(run), "train.lr=0.1"]) == 2
+    assert "only env.<field>=value" in capsys.readouterr().err
+
+
+def test_transfer_checks_observation_and_action_sizes():
+    from dataclasses import replace
+
+    from avgm_arms.config import ConfigError
+    from avgm_arms.envs import make_env
+    from avgm_arms.run import check_transfer, resolve_config
+
+    cfg = resolve_config({"algo": "qmix", "env": {"task": "matrix"}})
+    trained = make_env("matrix").info
+    check_transfer(trained, replace(trained, n_agents=5), cfg)  # more agents: fine
+    with pytest.raises(ConfigError, match="observation has 7 values here and 2 in training"):
+        check_transfer(trained, replace(trained, obs_dim=7), cfg)
+    with pytest.raises(ConfigError, match="actions differ"):
+        check_transfer(trained, replace(trained, action_names=("a", "b")), cfg)

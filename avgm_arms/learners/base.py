@@ -91,9 +91,10 @@ class Learner:
         eye = torch.eye(self.n, dtype=obs.dtype).expand(*obs.shape[:-2], self.n, self.n)
         return torch.cat([obs, eye], -1)
 
-    def init_hidden(self, batch: int) -> torch.Tensor | None:
-        """Recurrent state (E, N, H) for ``batch`` environments, or None for feed-forward agents."""
-        return torch.zeros(batch, self.n, self.mcfg.hidden) if self.mcfg.rnn else None
+    def init_hidden(self, batch: int, n_agents: int | None = None) -> torch.Tensor | None:
+        """Recurrent state (E, N, H) for ``batch`` environments of ``n_agents`` (default: the trained
+        count; acting takes any count, as the agents share one network), or None for feed-forward agents."""
+        return torch.zeros(batch, n_agents or self.n, self.mcfg.hidden) if self.mcfg.rnn else None
 
     @torch.no_grad()
     def act(self, obs: torch.Tensor, hidden: torch.Tensor | None, epsilon: float,

@@ -17,7 +17,7 @@ def load_source(source: str, policy: str | None, overrides: list[str], seed: int
             raise ConfigError("--policy: a run directory is played by its own greedy policy; omit --policy")
         from avgm_arms.run import load_run
 
-        env, learner = load_run(path)
+        env, learner = load_run(path, overrides)
         return env, GreedyPolicy(env, learner)
     if not path.exists() and source.endswith((".yaml", ".yml")):
         raise ConfigError(f"SOURCE: '{source}' does not exist (expected a run directory or a config file)")
@@ -37,7 +37,7 @@ class GreedyPolicy:
         self.hidden = None
 
     def reset(self) -> None:
-        self.hidden = self.learner.init_hidden(1)
+        self.hidden = self.learner.init_hidden(1, len(self.env.possible_agents))
 
     def __call__(self, obs: dict, infos: dict):
         import numpy as np
