@@ -1,4 +1,4 @@
-"""Command line: ``avgm-arms rollout|record|train|eval ...``.
+"""Command line: ``avgm-arms rollout|record|train|eval|sweep ...``.
 
 argparse (standard library) parses; every subcommand is a function ``(args) -> int``. The project's
 own errors print one line: :class:`ConfigError` (a bad config, argument, path or file) exits with
@@ -96,6 +96,21 @@ def cmd_eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_sweep(args: argparse.Namespace) -> int:
+    import shlex
+
+    from avgm_arms.sweep import split_args, sweep
+
+    algos, seeds, extra = split_args(args.algos, args.seeds)
+    overrides = [*args.overrides, *extra]
+    command = shlex.join(["avgm-arms", "sweep", args.config, *overrides, "--algos", *algos,
+                          "--seeds", *map(str, seeds), *(["--jobs", str(args.jobs)] if args.jobs else []),
+                          *(["--address", args.address] if args.address else []), "--out", args.out,
+                          *(["--plot-only"] if args.plot_only else [])])
+    return sweep(args.config, algos, seeds, overrides, args.out, jobs=args.jobs, address=args.address,
+                 plot_only=args.plot_only, command=command)
+
+
 class Parser(argparse.ArgumentParser):
     """argparse with one-line errors (no usage block): ``avgm-arms train: error: ...``, status 2."""
 
@@ -137,6 +152,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("overrides", nargs="*", help="env.<field>=value: evaluate on another env (env.n_arms=5)")
     p.add_argument("--episodes", type=positive_int, default=None, help="default: the run's eval_episodes")
     p.set_defaults(func=cmd_eval)
+
+    p = sub.add_parser("sweep", help="train algorithms x seeds of one config as Ray tasks; table and curves")
+    p.add_argument("config", help="run config YAML shared by every run")
+    p.add_argument("overrides", nargs="*", help="key=value overrides for every run")
+    p.add_argument("--algos", nargs="+", default=["avgm", "qmix", "vdn", "iql", "ow_qmix", "cw_qmix", "qplex"])
+    p.add_argument("--seeds", nargs="+", default=["0", "1", "2"], help="integers (default 0 1 2)")
+    p.add_argument("--out", required=True, help="sweep folder: runs/ALGO__SEED/, table.md, curves.png")
+    p.add_argument("--jobs", type=positive_int, default=None,
+                   help="runs at a time (default: every core of the local Ray, or the cluster's CPUs)")
+    p.add_argument("--address", default=None, help="an existing Ray cluster (default: start a local Ray)")
+    p.add_argument("--plot-only", action="store_true", help="rebuild table and curves, train nothing")
+    p.set_defaults(func=cmd_sweep)
 
     return parser
 

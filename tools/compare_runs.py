@@ -9,13 +9,16 @@ penalty, plus the agent/arm count) and, within a world, into *lines* (the algori
 line are aggregated as mean with a shaded band of +/- one standard deviation (``--spread minmax``:
 the range). Columns: greedy-evaluation return per agent, success rate (share of evaluation episodes
 with at least one lift/capture) and lone-lift rate (share of agent-steps whose cooperative action
-achieved no cooperation). The table reports the last evaluation of every run, mean +/- std over seeds.
+achieved no cooperation). The table reports the last evaluation of every run, mean +/- std over seeds,
+and the commit the runs come from (their recorded provenance): runs of different commits are refused in
+one line unless ``--mixed-commits``; runs written before provenance was recorded count as "unknown".
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import json
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -35,6 +38,8 @@ class Run:
     algo: str
     seed: int
     columns: dict[str, np.ndarray]
+    commit: str | None = None  # from config.yaml / summary.json provenance; None: not recorded
+    dirty: bool | None = None
 
     @property
     def steps(self) -> np.ndarray:
@@ -78,7 +83,28 @@ def load_run(path: Path) -> Run | None:
             cols[key] = np.array([float(r[key]) if r[key] != "" else np.nan for r in rows])
         except ValueError:
             continue
-    return Run(path, world_label(cfg), str(cfg.get("algo", path.name)), int(cfg.get("seed", 0)), cols)
+    prov = cfg.get("provenance") or {}
+    if not prov.get("commit") and (path / "summary.json").is_file():
+        try:
+            prov = json.loads((path / "summary.json").read_text()).get("provenance") or {}
+        except (OSError, ValueError, AttributeError):
+            prov = {}
+    return Run(path, world_label(cfg), str(cfg.get("algo", path.name)), int(cfg.get("seed", 0)), cols,
+               prov.get("commit") or None, prov.get("dirty"))
+
+
+def code_line(runs: list[Run]) -> str:
+    """The commit(s) of the runs, for the table's last line."""
+    commits = sorted({r.commit[:10] for r in runs if r.commit})
+    dirty = sum(bool(r.dirty) for r in runs)
+    unknown = sum(r.commit is None for r in runs)
+    text = ("mixed commits " + ", ".join(commits)) if len(commits) > 1 else \
+        (f"commit {commits[0]}" if commits else "commit unknown")
+    if dirty:
+        text += f" ({dirty} with uncommitted changes)"
+    if unknown and commits:
+        text += f"; {unknown} runs without provenance (commit unknown)"
+    return f"Code: {text}.\n"
 
 
 def aggregate(runs: list[Run], key: str):
@@ -149,12 +175,24 @@ def main(argv=None) -> int:
     p.add_argument("--tag-folder", action="store_true",
                    help="label lines 'algo [folder]' so runs of one algorithm from different folders "
                         "(code versions, settings) stay apart")
+    p.add_argument("--mixed-commits", action="store_true",
+                   help="tabulate runs recorded at different git commits together")
     args = p.parse_args(argv)
     prefix = "eval_" if args.source == "eval" else "train_"
     runs = [r for r in (load_run(d) for d in find_runs(args.runs)) if r is not None]
     if not runs:
         print("compare_runs: no runs with metrics found", file=sys.stderr)
         return 1
+    commits = sorted({r.commit for r in runs if r.commit})
+    if len(commits) > 1 and not args.mixed_commits:
+        print(f"compare_runs: the runs come from {len(commits)} different commits "
+              f"({', '.join(c[:10] for c in commits)}); pass --mixed-commits to put them in one table",
+              file=sys.stderr)
+        return 2
+    unknown = sum(r.commit is None for r in runs)
+    if unknown:
+        print(f"compare_runs: note: {unknown} of {len(runs)} runs record no commit (written before "
+              "provenance was recorded): their code version is unknown", file=sys.stderr)
     if prefix == "train_":  # the training columns are named train_return, train_success_rate, ...
         for r in runs:
             r.columns.setdefault("train_return_per_agent", r.columns.get("train_return"))
@@ -165,7 +203,7 @@ def main(argv=None) -> int:
     for r in sorted(runs, key=lambda r: (r.world, r.algo, r.seed)):
         groups.setdefault(r.world, {}).setdefault(r.algo, []).append(r)
     plot(groups, prefix, args.spread, args.png)
-    text = table(groups, prefix)
+    text = table(groups, prefix) + "\n" + code_line(runs)
     print(text, end="")
     print(f"curves: {args.png}")
     if args.table:

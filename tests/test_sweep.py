@@ -1,0 +1,174 @@
+"""``avgm-arms sweep`` (Ray tasks) and the provenance check of ``tools/compare_runs.py``."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import sys
+import time
+from contextlib import redirect_stdout
+from pathlib import Path
+
+import pytest
+import yaml
+
+from avgm_arms.cli import main
+from avgm_arms.run import load_config
+from avgm_arms.sweep import plan, run_one
+from avgm_arms.train import train
+
+ROOT = Path(__file__).resolve().parents[1]
+MATRIX = str(ROOT / "configs/matrix.yaml")
+TINY = ["env_steps=400", "train.eval_interval=200"]
+
+
+def cli(argv: list[str]) -> int:
+    try:
+        return main(argv)
+    except SystemExit as exc:
+        return exc.code
+
+
+def table_rows(out: Path) -> dict[str, list[str]]:
+    rows = {}
+    for line in (out / "table.md").read_text().splitlines():
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        if line.startswith("| ") and cells[0] not in ("algorithm",):
+            rows[cells[0]] = cells
+    return rows
+
+
+@pytest.fixture(scope="module")
+def ray_sweep(tmp_path_factory):
+    """One real local Ray sweep: vdn and qmix train (two tiny matrix runs); iql__0's directory holds a
+    damaged checkpoint, so that run fails without stopping the others."""
+    out = tmp_path_factory.mktemp("sweep")
+    bad = out / "runs" / "iql__0"
+    bad.mkdir(parents=True)
+    cfg = load_config(MATRIX, [*TINY, "algo=iql", "seed=0"]).model_dump()
+    (bad / "config.yaml").write_text(yaml.safe_dump(cfg))
+    (bad / "checkpoint.pt").write_bytes(b"not a checkpoint")
+    start = time.time()
+    printed = io.StringIO()
+    with redirect_stdout(printed):
+        code = cli(["sweep", MATRIX, "--algos", "vdn", "qmix", "iql", "--seeds", "0", *TINY, "--jobs", "2",
+                    "--out", str(out)])
+    return out, code, time.time() - start, printed.getvalue()
+
+
+def test_sweep_on_local_ray_tabulates_the_runs_and_reports_a_failure(ray_sweep, capsys):
+    out, code, seconds, printed = ray_sweep
+    assert code == 1  # one run failed
+    lines = [ln for ln in printed.splitlines() if "__0" in ln and ("done" in ln or "FAILED" in ln)]
+    assert len(lines) == 3 and "FAILED iql__0: ConfigError:" in printed, printed  # one line per run
+    assert "done vdn__0" in printed and "done qmix__0" in printed
+    rows = table_rows(out)
+    for algo in ("vdn", "qmix"):
+        summary = json.loads((out / "runs" / f"{algo}__0" / "summary.json").read_text())
+        assert summary["env_steps"] >= 400 and summary["provenance"]["commit"]
+        assert rows[algo][1] == f"{summary['success_rate']:.2f}"
+        assert rows[algo][4] == f"{summary['success_rate']:.2f}"  # the per-seed column
+        assert rows[algo][3] == f"{summary['return_per_agent']:.3f}"
+    assert rows["iql"][1] == "failed"
+    text = (out / "table.md").read_text()
+    assert "iql__0: ConfigError:" in text and "not a readable checkpoint" in text
+    assert "Code: commit " in text and "Command: `avgm-arms sweep " in text
+    assert (out / "curves.png").stat().st_size > 1000
+    assert "not a readable checkpoint" in (out / "runs" / "iql__0.log").read_text()
+    print(f"ray sweep of 3 runs took {seconds:.1f} s")
+
+
+def test_finished_runs_are_skipped_without_starting_ray(ray_sweep, capsys):
+    out = ray_sweep[0]
+    capsys.readouterr()
+    stamps = {a: (out / "runs" / f"{a}__0" / "summary.json").stat().st_mtime_ns for a in ("vdn", "qmix")}
+    start = time.time()
+    assert cli(["sweep", MATRIX, "--algos", "vdn", "qmix", "--seeds", "0", *TINY, "--out", str(out)]) == 0
+    assert time.time() - start < 10
+    printed = capsys.readouterr().out
+    assert "skip vdn__0: finished" in printed and "skip qmix__0: finished" in printed
+    assert "local Ray" not in printed  # nothing to run: no Ray started
+    assert stamps == {a: (out / "runs" / f"{a}__0" / "summary.json").stat().st_mtime_ns for a in ("vdn", "qmix")}
+    assert set(table_rows(out)) == {"vdn", "qmix"}
+
+
+def test_interrupted_and_shorter_runs_are_resumed(tmp_path):
+    """The task body without Ray: a run with a checkpoint and no summary (killed), or a finished run
+    with a smaller budget, continues in its directory to the sweep's env_steps."""
+    out = tmp_path / "sweep"
+    train(MATRIX, ["train.progress=false", "algo=vdn", "train.eval_interval=200", "env_steps=200"],
+          out=out / "runs" / "vdn__0")
+    train(MATRIX, ["train.progress=false", "algo=qmix", "train.eval_interval=200", "env_steps=400"],
+          out=out / "runs" / "qmix__0")
+    (out / "runs" / "qmix__0" / "summary.json").unlink()  # as if killed after its last checkpoint
+    states = {j.name: j.state for j in plan(MATRIX, ["vdn", "qmix", "iql"], [0], TINY, out)}
+    assert states == {"vdn__0": "resume", "qmix__0": "resume", "iql__0": "new"}
+    assert {j.name: j.state for j in plan(MATRIX, ["vdn"], [0], ["env_steps=200"], out)} == {"vdn__0": "done"}
+    for algo in ("vdn", "qmix"):
+        res = run_one(MATRIX, [*TINY, f"algo={algo}", "seed=0", "train.progress=false"],
+                      str(out / "runs" / f"{algo}__0"), resume=True)
+        assert res["ok"], res
+        assert res["summary"]["env_steps"] >= 400
+        with (out / "runs" / f"{algo}__0" / "metrics.csv").open() as f:
+            steps = [int(float(r["env_steps"])) for r in csv.DictReader(f)]
+        assert steps == sorted(set(steps)) and steps[-1] >= 400  # continued, no duplicate rows
+
+
+def test_bad_sweep_arguments_are_one_line(tmp_path, capsys):
+    for argv, needle in [
+        (["--algos", "nosuch"], "nosuch"),
+        (["--algos", "vdn", "train.nosuch=1"], "nosuch"),
+        (["--algos", "vdn", "--seeds", "x"], "--seeds"),
+    ]:
+        assert cli(["sweep", MATRIX, *argv, "--out", str(tmp_path / "s")]) == 2
+        err = capsys.readouterr().err.strip()
+        assert needle in err and len(err.splitlines()) == 1 and "Traceback" not in err, err
+    assert not (tmp_path / "s" / "runs").exists()
+
+
+def test_the_grid_sweep_presets_are_configs():
+    """tools/grid_sweep.py's trainer settings live in configs/grid_lift_60k.yaml and grid_lift_fast.yaml."""
+    short, long = load_config(ROOT / "configs/grid_lift_60k.yaml"), load_config(ROOT / "configs/grid_lift_fast.yaml")
+    assert (short.env_steps, short.train.epsilon_anneal_steps) == (60_000, 30_000)
+    assert short.train.model_dump(exclude={"epsilon_anneal_steps"}) == long.train.model_dump(
+        exclude={"epsilon_anneal_steps"})
+    assert short.env == long.env
+
+
+# -- compare_runs refuses runs of different commits ------------------------------------------------
+def fake_run(path: Path, algo: str, commit: str | None) -> None:
+    path.mkdir(parents=True)
+    cfg = {"algo": algo, "seed": 0, "env": {"task": "matrix", "penalty": 2.0}}
+    if commit is not None:
+        cfg["provenance"] = {"commit": commit, "dirty": False}
+    (path / "config.yaml").write_text(yaml.safe_dump(cfg))
+    (path / "metrics.csv").write_text("env_steps,eval_return_per_agent,eval_success_rate,eval_lone_lift_rate,"
+                                      "wall_time\n100,0.5,1.0,0.0,3.0\n")
+
+
+def compare(argv: list[str]) -> int:
+    sys.path.insert(0, str(ROOT / "tools"))
+    import compare_runs
+
+    return compare_runs.main(argv)
+
+
+def test_compare_runs_refuses_mixed_commits_unless_asked(tmp_path, capsys):
+    fake_run(tmp_path / "a", "vdn", "a" * 40)
+    fake_run(tmp_path / "b", "qmix", "b" * 40)
+    png = str(tmp_path / "c.png")
+    assert compare([str(tmp_path / "a"), str(tmp_path / "b"), "--png", png]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "different commits" in err and "--mixed-commits" in err and len(err.splitlines()) == 1, err
+    assert compare([str(tmp_path / "a"), str(tmp_path / "b"), "--png", png, "--mixed-commits"]) == 0
+    assert "mixed commits" in capsys.readouterr().out
+
+
+def test_compare_runs_names_runs_without_provenance(tmp_path, capsys):
+    fake_run(tmp_path / "a", "vdn", "a" * 40)
+    fake_run(tmp_path / "old", "qmix", None)
+    assert compare([str(tmp_path), "--png", str(tmp_path / "c.png")]) == 0
+    captured = capsys.readouterr()
+    assert "1 of 2 runs record no commit" in captured.err
+    assert "commit aaaaaaaaaa" in captured.out
