@@ -1,28 +1,77 @@
-"""Episode loop for non-learning and learned policies, and the two reference policies.
+"""The episode loop and the policy protocol every non-learning use shares (rollouts, recordings,
+scripted references), :class:`EpisodeStats` (the one definition of an episode's return, success,
+lone lifts and energy, also used by the batched training runner) and the reference policies.
 
 A policy is ``act(obs, infos) -> (actions, extras)``: ``actions`` maps agents to action indices;
-``extras`` maps names to (N, ...) arrays a recorder may log (for AVGM: ``q_p``, ``phi``, ``z``).
-Reference policies: ``scripted`` (k arms reach, then lift together) and ``random``.
+``extras`` maps names to (N, ...) arrays a recorder may log (for AVGM: ``q_p``, ``phi``, ``z``). A
+policy with a ``reset()`` method is reset at the start of each episode. Policies read observations
+and infos only. Reference policies: ``scripted`` (co-lift: k arms reach, then lift together; grid
+lift tasks: :class:`~avgm_arms.envs.grid.scripted.ScriptedLift`) and ``random``.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 
 import numpy as np
 
 from avgm_arms.config import ConfigError
+
+
+@dataclass
+class EpisodeStats:
+    """One episode's numbers, accumulated step by step with :meth:`add`."""
+
+    n_agents: int
+    steps: int = 0
+    return_per_agent: float = 0.0  # sum over steps of the agents' mean reward (= the team return)
+    success: bool = False  # the team reached the cooperative goal at some step
+    successes: int = 0  # cooperative successes (grid: cargo lifts; a step may count several)
+    lone_lifts: int = 0  # agent-steps with infos["lone_lift"]
+    energy: float = 0.0  # summed over agents and steps
+    peak_lift: float = 0.0  # the highest infos["payload_lift"]
+
+    def add(self, rewards: dict, infos: dict) -> bool:
+        """Count one step; returns whether the team succeeded in it."""
+        first = next(iter(infos.values()))
+        won = any(bool(i["success"]) for i in infos.values())
+        self.steps += 1
+        self.return_per_agent += float(np.mean([rewards[a] for a in infos]))
+        self.success |= won
+        self.successes += int(first.get("n_success", won))
+        self.lone_lifts += sum(bool(i["lone_lift"]) for i in infos.values())
+        self.energy += sum(float(i["energy"]) for i in infos.values())
+        self.peak_lift = max(self.peak_lift, float(first.get("payload_lift", 0.0)))
+        return won
+
+    @property
+    def lone_lift_rate(self) -> float:
+        return self.lone_lifts / (self.n_agents * max(self.steps, 1))
+
+    def summary(self, episode: int) -> dict:
+        """The JSON line of ``avgm-arms rollout`` / ``record``."""
+        return {"episode": episode, "return": round(self.return_per_agent, 4), "success": self.success,
+                "successes": self.successes, "peak_lift_m": round(self.peak_lift, 4), "steps": self.steps,
+                "energy": round(self.energy, 4), "lone_lifts": self.lone_lifts}
+
 
 Policy = Callable[[dict, dict], tuple[dict, dict]]
 POLICIES = ("scripted", "random")
 
 
 def scripted_policy(env) -> Policy:
-    """k arms (spread around the ring) reach their handles, then grasp_lift together; the rest idle."""
+    """Co-lift: k arms (spread around the ring) reach their handles, then grasp_lift together; the
+    rest idle. Grid lift tasks: the scripted cooperative team."""
+    if env.cfg.task in ("grid_lift", "grid_triplelift"):
+        from avgm_arms.envs.grid.scripted import ScriptedLift
+
+        return ScriptedLift(env)
+    if env.cfg.task != "colift":
+        raise ConfigError(f"--policy scripted: defined for colift, grid_lift and grid_triplelift, not "
+                          f"'{env.cfg.task}'; use random")
     from avgm_arms.envs.colift.env import OBS_AT_HANDLE
 
-    if env.cfg.task != "colift":
-        raise ConfigError(f"--policy scripted: only defined for colift, not '{env.cfg.task}'; use random")
     names = env.action_names
     reach, lift, idle = names.index("reach"), names.index("grasp_lift"), names.index("idle")
     n, k = env.info.n_agents, env.cfg.min_lifters
@@ -54,8 +103,7 @@ def make_policy(env, name: str, seed: int = 0) -> Policy:
 def run_episodes(env, act: Policy, episodes: int, seed: int = 0, on_reset=None, on_step=None) -> Iterator[dict]:
     """Run ``episodes`` episodes (reset seeds ``seed``, ``seed + 1``, ...); yield one summary each.
 
-    ``on_reset(obs, infos)`` and ``on_step(actions, rewards, infos, extras)`` let a recorder watch;
-    a policy with a ``reset()`` method (a recurrent one) is reset at the start of each episode.
+    ``on_reset(obs, infos)`` and ``on_step(actions, rewards, infos, extras)`` let a recorder watch.
     """
     for ep in range(episodes):
         obs, infos = env.reset(seed=seed + ep)
@@ -63,18 +111,11 @@ def run_episodes(env, act: Policy, episodes: int, seed: int = 0, on_reset=None, 
             act.reset()
         if on_reset:
             on_reset(obs, infos)
-        first = env.possible_agents[0]
-        ret, energy, peak, steps, success, lone = 0.0, 0.0, 0.0, 0, False, 0
+        stats = EpisodeStats(len(env.possible_agents))
         while env.agents:
             actions, extras = act(obs, infos)
             obs, rewards, term, trunc, infos = env.step(actions)
             if on_step:
                 on_step(actions, rewards, infos, extras)
-            ret += rewards[first]
-            energy += sum(float(i["energy"]) for i in infos.values())
-            lone += sum(bool(i["lone_lift"]) for i in infos.values())
-            peak = max(peak, float(infos[first].get("payload_lift", 0.0)))
-            success = success or bool(infos[first]["success"])
-            steps += 1
-        yield {"episode": ep, "return": round(ret, 4), "success": success, "peak_lift_m": round(peak, 4),
-               "steps": steps, "energy": round(energy, 4), "lone_lifts": lone}
+            stats.add(rewards, infos)
+        yield stats.summary(ep)

@@ -4,24 +4,13 @@ episode arrays for the replay buffer (layout of :class:`~avgm_arms.buffer.Episod
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
 import torch
 
 from avgm_arms.buffer import empty_episodes
-
-
-@dataclass
-class EpisodeStats:
-    """One finished episode."""
-
-    steps: int
-    return_per_agent: float  # sum over steps of each agent's reward, averaged over agents
-    success: bool  # the team reached the cooperative goal at some step
-    lone_lift_rate: float  # fraction of agent-steps with infos["lone_lift"]
-    energy: float  # summed over agents and steps
+from avgm_arms.rollout import EpisodeStats
 
 
 class Runner:
@@ -46,11 +35,7 @@ class Runner:
             obs, infos = env.reset(seed=int(seeds[e]))
             self._store(data, e, 0, env, obs, infos)
         active = np.ones(n_envs, bool)
-        ret = np.zeros(n_envs)
-        success = np.zeros(n_envs, bool)
-        lone = np.zeros(n_envs)
-        energy = np.zeros(n_envs)
-        steps = np.zeros(n_envs, int)
+        stats = [EpisodeStats(n) for _ in range(n_envs)]
         hidden = learner.init_hidden(n_envs, n)
         for t in range(limit):
             acts, hidden = learner.act(torch.from_numpy(data["obs"][:, t]), hidden, epsilon, generator)
@@ -59,28 +44,16 @@ class Runner:
                 env = self.envs[e]
                 obs, rew, term, trunc, infos = env.step({a: int(acts[e, i]) for i, a in enumerate(self.agents)})
                 self._store(data, e, t + 1, env, obs, infos)
-                r = np.array([rew[a] for a in self.agents])
                 data["actions"][e, t] = acts[e]
-                data["reward"][e, t] = r.mean()
+                data["reward"][e, t] = np.mean([rew[a] for a in self.agents])
                 done_term = any(term.values())
                 data["terminated"][e, t] = float(done_term)
                 data["mask"][e, t] = 1.0
-                ret[e] += r.mean()
-                won = any(bool(infos[a]["success"]) for a in self.agents)
-                data["success"][e, t] = float(won)
-                success[e] |= won
-                lone[e] += sum(bool(infos[a]["lone_lift"]) for a in self.agents)
-                energy[e] += sum(float(infos[a]["energy"]) for a in self.agents)
-                steps[e] += 1
+                data["success"][e, t] = float(stats[e].add(rew, infos))
                 if done_term or any(trunc.values()):
                     active[e] = False
             if not active.any():
                 break
-        stats = [
-            EpisodeStats(int(steps[e]), float(ret[e]), bool(success[e]), float(lone[e] / (n * max(steps[e], 1))),
-                         float(energy[e]))
-            for e in range(n_envs)
-        ]
         return data, stats
 
 

@@ -228,11 +228,23 @@ def test_train_smoke(tmp_path, algo):
 # -- scripted reference ----------------------------------------------------------------------------
 @pytest.mark.parametrize("task,k", [("grid_lift", 2), ("grid_triplelift", 3)])
 def test_scripted_cooperation_pays(task, k):
-    from avgm_arms.envs.grid.scripted import ScriptedLift, rollout
+    from avgm_arms.rollout import make_policy, run_episodes
 
-    env, policy = make_env(task), ScriptedLift()
-    results = np.array([rollout(env, policy, seed) for seed in range(10)])
-    returns, lifts, lone = results.T
+    env = make_env(task)
+    eps = list(run_episodes(env, make_policy(env, "scripted"), 10))
+    returns, lifts, lone = (np.array([e[k] for e in eps]) for k in ("return", "successes", "lone_lifts"))
     assert lone.sum() == 0, "the scripted team never attacks alone"
     assert np.allclose(returns, env.cfg.reward * lifts)
     assert np.median(lifts) >= 80, "k agents beside one cargo lift it every step"
+
+
+def test_scripted_grid_team_from_the_cli():
+    import json
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-m", "avgm_arms.cli", "rollout", "configs/grid_lift.yaml", "--policy",
+                          "scripted", "--episodes", "1"], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    ep = json.loads(out.stdout.strip().splitlines()[-1])
+    assert ep["success"] and ep["lone_lifts"] == 0 and ep["return"] == ep["successes"] > 50

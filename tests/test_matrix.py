@@ -53,3 +53,19 @@ def test_bad_config():
         make_env("matrix", n_agents=3, min_cooperators=4)
     with pytest.raises(ConfigError, match="unknown config key 'env.players'"):
         make_env("matrix", players=2)
+
+
+def test_episode_stats_by_hand():
+    """The one definition of an episode's numbers (training, evaluation, rollouts, recordings)."""
+    from avgm_arms.rollout import EpisodeStats
+
+    st = EpisodeStats(n_agents=2)
+    info = lambda success, lone, energy, **kw: {"success": success, "lone_lift": lone, "energy": energy, **kw}  # noqa: E731
+    assert st.add({"a": -0.5, "b": -0.5}, {"a": info(False, True, 0.5), "b": info(False, False, 0.0)}) is False
+    assert st.add({"a": 1.0, "b": 1.0}, {"a": info(True, False, 0.1, payload_lift=0.12, n_success=2),
+                                         "b": info(True, False, 0.2)}) is True
+    assert st.steps == 2 and st.return_per_agent == pytest.approx(0.5) and st.success
+    assert st.successes == 2 and st.lone_lifts == 1 and st.lone_lift_rate == pytest.approx(0.25)
+    assert st.energy == pytest.approx(0.8) and st.peak_lift == pytest.approx(0.12)
+    assert st.summary(3) == {"episode": 3, "return": 0.5, "success": True, "successes": 2, "peak_lift_m": 0.12,
+                             "steps": 2, "energy": 0.8, "lone_lifts": 1}

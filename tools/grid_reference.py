@@ -11,19 +11,7 @@ import argparse
 import numpy as np
 
 from avgm_arms import make_env
-from avgm_arms.envs.grid.scripted import ScriptedLift, rollout
-
-
-def random_rollout(env, seed: int) -> tuple[float, int, int]:
-    rng = np.random.default_rng(seed)
-    env.reset(seed=seed)
-    ret, lifts, lone = 0.0, 0, 0
-    while env.agents:
-        _, rew, _, _, infos = env.step({a: int(rng.integers(env.info.n_actions)) for a in env.possible_agents})
-        ret += rew["agent_0"]
-        lifts += infos["agent_0"]["n_success"]
-        lone += sum(bool(infos[a]["lone_lift"]) for a in env.possible_agents)
-    return ret, lifts, lone
+from avgm_arms.rollout import make_policy, run_episodes
 
 
 def main(argv=None) -> int:
@@ -37,12 +25,9 @@ def main(argv=None) -> int:
     for task in args.tasks:
         for pen in args.penalties or [None]:
             env = make_env(task, **({} if pen is None else {"penalty": pen}))
-            policies = {"random": lambda s: random_rollout(env, s)}
-            if "lift" in task:
-                scripted = ScriptedLift()
-                policies["scripted"] = lambda s: rollout(env, scripted, s)
-            for name, play in policies.items():
-                res = np.array([play(s) for s in range(args.episodes)])
+            for name in ("random", "scripted") if "lift" in task else ("random",):
+                eps = list(run_episodes(env, make_policy(env, name, seed=0), args.episodes))
+                res = np.array([[e["return"], e["successes"], e["lone_lifts"]] for e in eps])
                 steps = env.cfg.max_steps * env.info.n_agents  # tiger episodes may end early: an upper bound
                 print(f"| {task} | {env.cfg.penalty:g} | {name} | {res[:, 0].mean():.2f} | {res[:, 1].mean():.2f} | "
                       f"{(res[:, 1] > 0).mean():.2f} | {res[:, 2].sum() / (steps * args.episodes):.3f} |")

@@ -264,6 +264,9 @@ class GridEnv(TeamEnv):
             "visible": visible, "relative": rel, "energy": np.where(lone, self.cfg.penalty, 0.0),
             "success": n_success > 0, "lone_lift": lone.copy(), "n_success": n_success,
             "targets_alive": int(self.target_alive.sum()),
+            "cell": self.pos.copy(),  # (N, 2) each agent's own (x, y)
+            # the targets' cells (x, y), (-1, -1) once dead; a tuple, shared by every agent's infos
+            "target_cells": tuple(map(tuple, self.target_pos.tolist())),
         }
         if self.lift_task:
             info["payload_lift"] = float(n_success > 0)

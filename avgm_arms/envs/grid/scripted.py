@@ -56,76 +56,72 @@ def _distance(size: int, start, goal, blocked: set) -> float:
 
 
 class ScriptedLift:
-    """``act(env) -> actions (N,)`` for a :class:`~avgm_arms.envs.grid.core.GridEnv` with still targets."""
+    """The scripted team as a policy (``act(obs, infos) -> (actions, {})``) for a grid lift task with
+    still targets. It reads the task's static facts (map size, k, the attack offsets) from ``env`` once
+    and, every step, the agents' and targets' cells from the infos."""
 
-    def __init__(self):
+    def __init__(self, env):
+        self.agents = list(env.possible_agents)
+        self.size, self.k, self.n = env.size, env.k, env.n
+        self.offsets, self.attack_base = env.offsets, env.attack_base
         self.plan: tuple[int, np.ndarray] | None = None
 
     def reset(self) -> None:
         self.plan = None
 
-    def _choose(self, env) -> tuple[int, np.ndarray] | None:
-        lo, hi = 1, env.size - 2
-        taken = {tuple(p) for p in env.target_pos}
+    def _choose(self, pos: np.ndarray, targets: np.ndarray) -> tuple[int, np.ndarray] | None:
+        lo, hi = 1, self.size - 2
+        taken = {tuple(p) for p in targets}
         best = None
-        for c, cp in enumerate(env.target_pos):
+        for c, cp in enumerate(targets):
             sides = [cp + d for d in ((0, -1), (-1, 0), (1, 0), (0, 1))]
             sides = [s for s in sides if lo <= s[0] <= hi and lo <= s[1] <= hi and tuple(s) not in taken]
-            if len(sides) < min(env.k, env.n):
+            if len(sides) < min(self.k, self.n):
                 continue
             # the assignment of agents to sides with the fewest total steps (agents beyond the sides wait)
-            dist = np.array([[_distance(env.size, tuple(p), tuple(sd), taken) for sd in sides] for p in env.pos])
+            dist = np.array([[_distance(self.size, tuple(p), tuple(sd), taken) for sd in sides] for p in pos])
             dist = np.minimum(dist, 1000.0)  # an unreachable side only matters if k agents need it
-            cost, goal = np.inf, env.pos.copy()
-            for perm in itertools.permutations(range(env.n), min(env.n, len(sides))):
+            cost, goal = np.inf, pos.copy()
+            for perm in itertools.permutations(range(self.n), min(self.n, len(sides))):
                 c_ = sum(dist[i, j] for j, i in enumerate(perm))
                 if c_ < cost:
-                    cost, goal = c_, env.pos.copy()
+                    cost, goal = c_, pos.copy()
                     for j, i in enumerate(perm):
                         goal[i] = sides[j]
             if best is None or cost < best[0]:
                 best = (cost, c, goal)
         return None if best is None else (best[1], best[2])
 
-    def act(self, env) -> np.ndarray:
+    def __call__(self, obs: dict, infos: dict) -> tuple[dict, dict]:
+        return dict(zip(self.agents, self.actions(infos).tolist())), {}
+
+    def actions(self, infos: dict) -> np.ndarray:
+        pos = np.stack([infos[a]["cell"] for a in self.agents])
+        targets = np.array(infos[self.agents[0]]["target_cells"], dtype=np.int64).reshape(-1, 2)
         if self.plan is None:
-            self.plan = self._choose(env) or (-1, env.pos.copy())
+            self.plan = self._choose(pos, targets) or (-1, pos.copy())
         c, goal = self.plan
         if c < 0:  # no cargo has k free sides (cargo in the corners): stay
-            return np.full(env.n, _STAY)
-        cargo = env.target_pos[c]
-        on = np.abs(env.pos - cargo).sum(1) == 1  # every agent beside the cargo joins the lift
-        actions = np.full(env.n, _STAY)
-        if on.sum() >= env.k:
-            aim = cargo - env.pos[on]
-            attacks = env.offsets[env.attack_base :]
-            actions[on] = [env.attack_base + int(np.flatnonzero((attacks == a).all(1))[0]) for a in aim]
+            return np.full(self.n, _STAY)
+        cargo = targets[c]
+        on = np.abs(pos - cargo).sum(1) == 1  # every agent beside the cargo joins the lift
+        actions = np.full(self.n, _STAY)
+        if on.sum() >= self.k:
+            aim = cargo - pos[on]
+            attacks = self.offsets[self.attack_base :]
+            actions[on] = [self.attack_base + int(np.flatnonzero((attacks == a).all(1))[0]) for a in aim]
             return actions
-        cargo_cells = {tuple(p) for p in env.target_pos}
-        claimed = {tuple(p) for p in env.pos}
-        for i in np.flatnonzero(~(env.pos == goal).all(1)):
-            others = claimed - {tuple(env.pos[i])}
-            step = _first_step(env.size, tuple(env.pos[i]), tuple(goal[i]), cargo_cells | others)
+        cargo_cells = {tuple(p) for p in targets}
+        claimed = {tuple(p) for p in pos}
+        for i in np.flatnonzero(~(pos == goal).all(1)):
+            others = claimed - {tuple(pos[i])}
+            step = _first_step(self.size, tuple(pos[i]), tuple(goal[i]), cargo_cells | others)
             if step is None:  # blocked by teammates: route around the cargo only, wait if the cell is taken
-                step = _first_step(env.size, tuple(env.pos[i]), tuple(goal[i]), cargo_cells)
+                step = _first_step(self.size, tuple(pos[i]), tuple(goal[i]), cargo_cells)
             if step is not None:
-                nxt = (env.pos[i][0] + step[0], env.pos[i][1] + step[1])
+                nxt = (pos[i][0] + step[0], pos[i][1] + step[1])
                 if nxt not in others:
                     actions[i] = _MOVE[step]
-                    claimed.discard(tuple(env.pos[i]))
+                    claimed.discard(tuple(pos[i]))
                     claimed.add(nxt)
         return actions
-
-
-def rollout(env, policy: ScriptedLift, seed: int) -> tuple[float, int, int]:
-    """One episode; returns (return of agent_0, lifts, lone attacks)."""
-    env.reset(seed=seed)
-    policy.reset()
-    ret, lifts, lone = 0.0, 0, 0
-    while env.agents:
-        acts = policy.act(env)
-        _, rew, _, _, infos = env.step({a: int(x) for a, x in zip(env.possible_agents, acts)})
-        ret += rew["agent_0"]
-        lifts += infos["agent_0"]["n_success"]
-        lone += sum(bool(infos[a]["lone_lift"]) for a in env.possible_agents)
-    return ret, lifts, lone
