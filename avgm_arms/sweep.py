@@ -135,6 +135,19 @@ def _ray_error_line(exc: BaseException) -> str:
 
 
 # -- the sweep --------------------------------------------------------------------------------------
+def _check_reachable(address: str) -> None:
+    """``HOST:PORT`` (or ``ray://HOST:PORT``) must accept a connection: ray.init would wait minutes."""
+    import socket
+
+    host, sep, port = address.removeprefix("ray://").rpartition(":")
+    if not sep or not port.isdigit():
+        return  # "auto" and other forms: left to Ray
+    try:
+        socket.create_connection((host, int(port)), timeout=5).close()
+    except OSError as exc:
+        raise ConfigError(f"--address {address}: no Ray cluster answers there ({exc.strerror or exc})") from None
+
+
 def _start_ray(address: str | None, jobs: int | None) -> None:
     """Connect to ``address`` or start a local Ray with ``jobs`` CPUs (default: every core)."""
     import logging
@@ -143,15 +156,20 @@ def _start_ray(address: str | None, jobs: int | None) -> None:
         import ray
     except ImportError:
         raise ConfigError("sweep needs Ray: pip install 'avgm-arms[ray]' (or '.[ray]' in a checkout)") from None
+    import signal
+
     quiet = dict(include_dashboard=False, log_to_driver=False, logging_level=logging.WARNING)
+    sigterm = signal.getsignal(signal.SIGTERM)  # ray.init installs its own; SIGTERM stays what the CLI made it
     if address is not None:
         try:
             ray.init(address=address, **quiet)
         except (ConnectionError, ValueError, RuntimeError) as exc:
             raise ConfigError(f"--address {address}: cannot connect to a Ray cluster ({str(exc).splitlines()[0]})") \
                 from None
-        return
-    ray.init(address="local", num_cpus=jobs or os.cpu_count() or 1, **quiet)
+    else:
+        ray.init(address="local", num_cpus=jobs or os.cpu_count() or 1, **quiet)
+    if sigterm is not None:
+        signal.signal(signal.SIGTERM, sigterm)
 
 
 def run_sweep(jobs: list[Job], config: str, overrides: list[str], limit: int | None,
@@ -192,7 +210,8 @@ def run_sweep(jobs: list[Job], config: str, overrides: list[str], limit: int | N
                 j = waiting.pop(0)
                 args = [*overrides, f"algo={j.algo}", f"seed={j.seed}", "train.progress=false"]
                 in_flight[task.remote(config, args, str(j.run_dir), j.state == "resume")] = j
-            ready, _ = ray.wait(list(in_flight), num_returns=1)
+            # with a timeout: a blocking ray.wait would hold Ctrl-C / SIGTERM until a run ends
+            ready, _ = ray.wait(list(in_flight), num_returns=1, timeout=0.5)
             for ref in ready:
                 j = in_flight.pop(ref)
                 try:
@@ -328,6 +347,8 @@ def sweep(config: str, algos: list[str], seeds: list[int], overrides: list[str],
     config = str(Path(config).absolute())
     if out.exists() and not out.is_dir():
         raise ConfigError(f"--out: '{out}' is not a directory")
+    if address is not None and not plot_only:
+        _check_reachable(address)
     plan_jobs = plan(config, algos, seeds, overrides, out)
     out.mkdir(parents=True, exist_ok=True)
     start = time.time()
