@@ -96,10 +96,29 @@ def cmd_eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def split_args(algos: list[str], seeds: list[str]) -> tuple[list[str], list[int], list[str]]:
+    """``--algos a b key=v``: key=value items after ``--algos`` / ``--seeds`` are overrides."""
+    extra = [x for x in [*algos, *seeds] if "=" in x]
+    algos = list(dict.fromkeys(a for a in algos if "=" not in a))
+    out = []
+    for s in seeds:
+        if "=" in s:
+            continue
+        try:
+            out.append(seed_int(s))
+        except argparse.ArgumentTypeError as exc:
+            raise ConfigError(f"--seeds: {exc}") from None
+    if not algos:
+        raise ConfigError("--algos: name at least one algorithm")
+    if not out:
+        raise ConfigError("--seeds: name at least one seed")
+    return algos, list(dict.fromkeys(out)), extra
+
+
 def cmd_sweep(args: argparse.Namespace) -> int:
     import shlex
 
-    from avgm_arms.sweep import split_args, sweep
+    from avgm_arms.sweep import sweep
 
     algos, seeds, extra = split_args(args.algos, args.seeds)
     overrides = [*args.overrides, *extra]

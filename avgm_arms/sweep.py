@@ -317,27 +317,6 @@ def code_line(summaries: list[dict]) -> str:
 
 
 # -- the command ------------------------------------------------------------------------------------
-def split_args(algos: list[str], seeds: list[str]) -> tuple[list[str], list[int], list[str]]:
-    """``--algos a b key=v``: key=value items after ``--algos`` / ``--seeds`` are overrides."""
-    from avgm_arms.cli import seed_int
-
-    extra = [x for x in [*algos, *seeds] if "=" in x]
-    algos = list(dict.fromkeys(a for a in algos if "=" not in a))
-    out = []
-    for s in seeds:
-        if "=" in s:
-            continue
-        try:
-            out.append(seed_int(s))
-        except Exception as exc:
-            raise ConfigError(f"--seeds: {exc}") from None
-    if not algos:
-        raise ConfigError("--algos: name at least one algorithm")
-    if not out:
-        raise ConfigError("--seeds: name at least one seed")
-    return algos, list(dict.fromkeys(out)), extra
-
-
 def sweep(config: str, algos: list[str], seeds: list[int], overrides: list[str], out: str | Path,
           jobs: int | None = None, address: str | None = None, plot_only: bool = False,
           command: str | None = None) -> int:
