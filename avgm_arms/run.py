@@ -33,7 +33,7 @@ from typing import Any
 
 import torch
 import yaml
-from pydantic import Field
+from pydantic import Field, PrivateAttr
 
 from avgm_arms.config import (ConfigError, ModelSection, RunError, StrictModel, TrainSection, deep_merge,
                               load_yaml, parse_overrides, validate)
@@ -59,6 +59,14 @@ class RunConfig(StrictModel):
     qplex: QPLEXConfig = QPLEXConfig()
     provenance: dict[str, Any] | None = Field(
         None, description="written by train (commit, versions, machine); ignored when read back")
+    _env_model: StrictModel | None = PrivateAttr(None)
+
+    @property
+    def env_model(self) -> StrictModel:
+        """The env section as its task's validated config (validated once, by :func:`resolve_config`)."""
+        if self._env_model is None or self._env_model.model_dump() != self.env:  # env reassigned
+            self._env_model = env_config(self.env)
+        return self._env_model
 
 
 def resolve_config(data: dict[str, Any]) -> RunConfig:
@@ -67,7 +75,9 @@ def resolve_config(data: dict[str, Any]) -> RunConfig:
         learner_class(data["algo"] if isinstance(data["algo"], str) else repr(data["algo"]))
     data = {k: v for k, v in data.items() if k != "provenance"}
     cfg = validate(RunConfig, data)
-    cfg.env = env_config(cfg.env).model_dump()
+    env = env_config(cfg.env)
+    cfg.env = env.model_dump()
+    cfg._env_model = env
     return cfg
 
 
@@ -346,7 +356,7 @@ def load_run(run_dir: str | Path, overrides: list[str] = ()) -> tuple[Any, Any]:
     """
     run = RunDir.open(run_dir, flag="RUN")
     cfg = resolve_config(run.saved_config())
-    trained_env = env_from_config(env_config(cfg.env))
+    trained_env = env_from_config(cfg.env_model)
     learner = learner_class(cfg.algo)(trained_env.info, cfg)
     state = run.load_checkpoint()
     try:

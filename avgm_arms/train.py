@@ -16,7 +16,7 @@ import torch
 
 from avgm_arms.buffer import ReplayBuffer
 from avgm_arms.config import ConfigError, Interrupted, RunError
-from avgm_arms.envs import env_config, env_from_config
+from avgm_arms.envs import env_from_config
 from avgm_arms.learners import learner_class
 from avgm_arms.run import RunConfig, RunDir, check_resume_compatible, load_config, load_run, resolve_config
 from avgm_arms.runner import Runner, summarise
@@ -62,7 +62,7 @@ class Trainer:
         if t.torch_threads:
             torch.set_num_threads(t.torch_threads)
         torch.manual_seed(cfg.seed)
-        env_cfg = env_config(cfg.env)
+        env_cfg = cfg.env_model
         self.runner = Runner(lambda: env_from_config(env_cfg), t.n_envs)
         self.info = self.runner.info
         self.learner = learner_class(cfg.algo)(self.info, cfg)
