@@ -1,18 +1,21 @@
-"""The episode loop and the policy protocol every non-learning use shares (rollouts, recordings,
-scripted references), :class:`EpisodeStats` (the one definition of an episode's return, success,
-lone lifts and energy, also used by the batched training runner) and the reference policies.
+"""The one episode loop (:func:`play`) and the one policy protocol, for training, evaluation,
+rollouts, recordings and the scripted references; :class:`EpisodeStats`, the one definition of an
+episode's return, success, lone lifts and energy; the reference policies.
 
-A policy is ``act(obs, infos) -> (actions, extras)``: ``actions`` maps agents to action indices;
-``extras`` maps names to (N, ...) arrays a recorder may log (for AVGM: ``q_p``, ``phi``, ``z``). A
-policy with a ``reset()`` method is reset at the start of each episode. Policies read observations
-and infos only. Reference policies: ``scripted`` (co-lift: k arms reach, then lift together; grid
-lift tasks: :class:`~avgm_arms.envs.grid.scripted.ScriptedLift`) and ``random``.
+A policy acts for E environments at once: ``act(obs, infos) -> (actions, extras)`` with ``obs`` a
+float32 array (E, N, obs_dim) in ``env.possible_agents`` order, ``infos`` the E envs' PettingZoo
+infos dicts, ``actions`` an int array (E, N) and ``extras`` names -> (E, N, ...) arrays a recorder may
+log (AVGM: ``q_p``, ``phi``, ``z``). ``reset(n_envs)``, where defined, starts new episodes. Policies
+read observations and infos only. A learner acts through :class:`LearnerPolicy` (epsilon-greedy,
+one batched forward per step); the references are ``scripted`` (co-lift: k arms reach, then lift
+together; grid lift tasks: :class:`~avgm_arms.envs.grid.scripted.ScriptedLift`) and ``random``.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
@@ -56,8 +59,91 @@ class EpisodeStats:
                 "energy": round(self.energy, 4), "lone_lifts": self.lone_lifts}
 
 
-Policy = Callable[[dict, dict], tuple[dict, dict]]
+class Policy(Protocol):
+    def act(self, obs: np.ndarray, infos: list[dict]) -> tuple[np.ndarray, dict]: ...
+
+
 POLICIES = ("scripted", "random")
+
+
+def play(envs: list, policy: Policy, seeds: list[int], on_reset=None, on_step=None) -> list[EpisodeStats]:
+    """One episode in each env (env e reset with ``seeds[e]``), in lockstep: one ``policy.act`` per
+    step for every env (a finished env's actions are drawn and ignored). Returns the episodes' stats.
+
+    ``on_reset(e, obs, infos)`` and ``on_step(e, actions, obs, rewards, terminated, truncated, infos,
+    extras)`` (PettingZoo dicts, ``obs`` the next observations; ``extras`` env e's slice) let the trainer fill its replay arrays and
+    a recorder draw.
+    """
+    agents = list(envs[0].possible_agents)
+    n = len(agents)
+    obs = np.zeros((len(envs), n, envs[0].info.obs_dim), np.float32)
+    infos: list[dict] = []
+    for e, env in enumerate(envs):
+        o, inf = env.reset(seed=int(seeds[e]))
+        obs[e] = np.stack([o[a] for a in agents])
+        infos.append(inf)
+        if on_reset:
+            on_reset(e, o, inf)
+    if hasattr(policy, "reset"):
+        policy.reset(len(envs))
+    stats = [EpisodeStats(n) for _ in envs]
+    active = np.ones(len(envs), bool)
+    while active.any():
+        actions, extras = policy.act(obs, infos)
+        for e in np.flatnonzero(active):
+            act = {a: int(actions[e, i]) for i, a in enumerate(agents)}
+            o, rew, term, trunc, inf = envs[e].step(act)
+            obs[e] = np.stack([o[a] for a in agents])
+            infos[e] = inf
+            stats[e].add(rew, inf)
+            if on_step:
+                on_step(e, act, o, rew, term, trunc, inf, {k: np.asarray(v)[e] for k, v in extras.items()})
+            if any(term.values()) or any(trunc.values()):
+                active[e] = False
+    return stats
+
+
+def run_episodes(env, policy: Policy, episodes: int, seed: int = 0, on_reset=None, on_step=None) -> Iterator[dict]:
+    """``episodes`` episodes of one env (reset seeds ``seed``, ``seed + 1``, ...), one summary each.
+
+    ``on_reset(obs, infos)`` and ``on_step(actions, rewards, infos, extras)`` let a recorder watch.
+    """
+    for ep in range(episodes):
+        stats = play([env], policy, [seed + ep],
+                     on_reset=on_reset and (lambda e, o, inf: on_reset(o, inf)),
+                     on_step=on_step and (lambda e, act, o, rew, term, trunc, inf, ex: on_step(act, rew, inf, ex)))
+        yield stats[0].summary(ep)
+
+
+class LearnerPolicy:
+    """A learner's epsilon-greedy actions (greedy at ``epsilon`` 0) with, if ``explain``, its credit
+    assignment as extras (AVGM: ``q_p``, ``phi``, ``z``; the value baselines: ``q``)."""
+
+    def __init__(self, learner, epsilon: float = 0.0, generator=None, explain: bool = False):
+        self.learner, self.epsilon, self.generator, self.explain = learner, epsilon, generator, explain
+        self.hidden = None
+
+    def reset(self, n_envs: int) -> None:
+        self.n_envs = n_envs
+        self.hidden = None
+
+    def act(self, obs: np.ndarray, infos: list[dict]) -> tuple[np.ndarray, dict]:
+        import torch
+
+        x = torch.from_numpy(obs)
+        if self.hidden is None:
+            self.hidden = self.learner.init_hidden(len(obs), obs.shape[1])
+        extras = {}
+        if self.explain and getattr(self.learner, "explain", None) is not None:
+            agents = list(infos[0])
+            sight = {}
+            if all("visible" in inf[a] and "relative" in inf[a] for inf in infos for a in agents):
+                sight = {k: torch.from_numpy(np.stack([np.stack([np.asarray(inf[a][k]) for a in agents])
+                                                       for inf in infos])) for k in ("visible", "relative")}
+            with torch.no_grad():
+                extras = {k: v.numpy() for k, v in self.learner.explain(x, self.hidden, **sight).items()}
+        actions, self.hidden = self.learner.act(x, self.hidden, self.epsilon, self.generator)
+        return actions.numpy(), extras
 
 
 def scripted_policy(env) -> Policy:
@@ -70,52 +156,41 @@ def scripted_policy(env) -> Policy:
     if env.cfg.task != "colift":
         raise ConfigError(f"--policy scripted: defined for colift, grid_lift and grid_triplelift, not "
                           f"'{env.cfg.task}'; use random")
-    from avgm_arms.envs.colift.env import OBS_AT_HANDLE
-
-    names = env.action_names
-    reach, lift, idle = names.index("reach"), names.index("grasp_lift"), names.index("idle")
-    n, k = env.info.n_agents, env.cfg.min_lifters
-    team = [env.possible_agents[int(i)] for i in np.round(np.arange(k) * n / k).astype(int)]
-
-    def act(obs: dict, infos: dict) -> tuple[dict, dict]:
-        ready = all(obs[a][OBS_AT_HANDLE] > 0.5 for a in team)
-        return {a: ((lift if ready else reach) if a in team else idle) for a in env.possible_agents}, {}
-
-    return act
+    return ScriptedColift(env)
 
 
-def random_policy(env, seed: int) -> Policy:
-    rng = np.random.default_rng(seed)
-    n_act = env.info.n_actions
+class ScriptedColift:
+    """k arms spread around the ring reach, then grasp_lift together once all k are at their handles."""
 
-    def act(obs: dict, infos: dict) -> tuple[dict, dict]:
-        return {a: int(rng.integers(n_act)) for a in env.possible_agents}, {}
+    def __init__(self, env):
+        from avgm_arms.envs.colift.env import OBS_AT_HANDLE
 
-    return act
+        names = env.action_names
+        self.reach, self.lift, idle = names.index("reach"), names.index("grasp_lift"), names.index("idle")
+        n, k = env.info.n_agents, env.cfg.min_lifters
+        self.team = np.round(np.arange(k) * n / k).astype(int)
+        self.idle = np.full(n, idle)
+        self.at_handle = OBS_AT_HANDLE
+
+    def act(self, obs: np.ndarray, infos: list[dict]) -> tuple[np.ndarray, dict]:
+        actions = np.tile(self.idle, (len(obs), 1))
+        ready = (obs[:, self.team, self.at_handle] > 0.5).all(1)
+        actions[:, self.team] = np.where(ready, self.lift, self.reach)[:, None]
+        return actions, {}
+
+
+class RandomPolicy:
+    """Uniform random actions from its own generator."""
+
+    def __init__(self, env, seed: int):
+        self.rng = np.random.default_rng(seed)
+        self.n_actions = env.info.n_actions
+
+    def act(self, obs: np.ndarray, infos: list[dict]) -> tuple[np.ndarray, dict]:
+        return self.rng.integers(self.n_actions, size=obs.shape[:2]), {}
 
 
 def make_policy(env, name: str, seed: int = 0) -> Policy:
     if name not in POLICIES:
         raise ConfigError(f"--policy: unknown policy '{name}'; valid: {', '.join(POLICIES)}")
-    return scripted_policy(env) if name == "scripted" else random_policy(env, seed)
-
-
-def run_episodes(env, act: Policy, episodes: int, seed: int = 0, on_reset=None, on_step=None) -> Iterator[dict]:
-    """Run ``episodes`` episodes (reset seeds ``seed``, ``seed + 1``, ...); yield one summary each.
-
-    ``on_reset(obs, infos)`` and ``on_step(actions, rewards, infos, extras)`` let a recorder watch.
-    """
-    for ep in range(episodes):
-        obs, infos = env.reset(seed=seed + ep)
-        if hasattr(act, "reset"):
-            act.reset()
-        if on_reset:
-            on_reset(obs, infos)
-        stats = EpisodeStats(len(env.possible_agents))
-        while env.agents:
-            actions, extras = act(obs, infos)
-            obs, rewards, term, trunc, infos = env.step(actions)
-            if on_step:
-                on_step(actions, rewards, infos, extras)
-            stats.add(rewards, infos)
-        yield stats.summary(ep)
+    return scripted_policy(env) if name == "scripted" else RandomPolicy(env, seed)

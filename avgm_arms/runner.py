@@ -10,7 +10,7 @@ import numpy as np
 import torch
 
 from avgm_arms.buffer import empty_episodes
-from avgm_arms.rollout import EpisodeStats
+from avgm_arms.rollout import LearnerPolicy, play
 
 
 class Runner:
@@ -21,39 +21,32 @@ class Runner:
         self.info = self.envs[0].info
         self.agents = list(self.envs[0].possible_agents)
 
-    def _store(self, data, e: int, t: int, env, obs: dict, infos: dict) -> None:
-        data["obs"][e, t] = np.stack([obs[a] for a in self.agents])
-        data["state"][e, t] = env.state()
-        data["visible"][e, t] = np.stack([infos[a]["visible"] for a in self.agents])
-        data["relative"][e, t] = np.stack([infos[a]["relative"] for a in self.agents])
-
     def run(self, learner, epsilon: float, seeds: list[int], generator: torch.Generator):
-        """One episode per env (env e reset with ``seeds[e]``); returns (episode arrays, [EpisodeStats])."""
-        n_envs, limit, n = len(self.envs), self.info.episode_limit, self.info.n_agents
-        data = empty_episodes(self.info, n_envs)
-        for e, env in enumerate(self.envs):
-            obs, infos = env.reset(seed=int(seeds[e]))
-            self._store(data, e, 0, env, obs, infos)
-        active = np.ones(n_envs, bool)
-        stats = [EpisodeStats(n) for _ in range(n_envs)]
-        hidden = learner.init_hidden(n_envs, n)
-        for t in range(limit):
-            acts, hidden = learner.act(torch.from_numpy(data["obs"][:, t]), hidden, epsilon, generator)
-            acts = acts.numpy()
-            for e in np.flatnonzero(active):
-                env = self.envs[e]
-                obs, rew, term, trunc, infos = env.step({a: int(acts[e, i]) for i, a in enumerate(self.agents)})
-                self._store(data, e, t + 1, env, obs, infos)
-                data["actions"][e, t] = acts[e]
-                data["reward"][e, t] = np.mean([rew[a] for a in self.agents])
-                done_term = any(term.values())
-                data["terminated"][e, t] = float(done_term)
-                data["mask"][e, t] = 1.0
-                data["success"][e, t] = float(stats[e].add(rew, infos))
-                if done_term or any(trunc.values()):
-                    active[e] = False
-            if not active.any():
-                break
+        """One episode per env (env e reset with ``seeds[e]``) by ``learner`` at ``epsilon``, through
+        the one episode loop; returns (episode arrays for the buffer, [EpisodeStats])."""
+        data = empty_episodes(self.info, len(self.envs))
+        agents = self.agents
+
+        def store(e: int, t: int, obs: dict, infos: dict) -> None:
+            data["obs"][e, t] = np.stack([obs[a] for a in agents])
+            data["state"][e, t] = self.envs[e].state()
+            data["visible"][e, t] = np.stack([infos[a]["visible"] for a in agents])
+            data["relative"][e, t] = np.stack([infos[a]["relative"] for a in agents])
+
+        steps = np.zeros(len(self.envs), int)
+
+        def on_step(e, actions, obs, rewards, terminated, truncated, infos, extras) -> None:
+            t = steps[e]
+            store(e, t + 1, obs, infos)
+            data["actions"][e, t] = [actions[a] for a in agents]
+            data["reward"][e, t] = np.mean([rewards[a] for a in agents])
+            data["terminated"][e, t] = float(any(terminated.values()))
+            data["mask"][e, t] = 1.0
+            data["success"][e, t] = float(any(bool(infos[a]["success"]) for a in agents))
+            steps[e] += 1
+
+        stats = play(self.envs, LearnerPolicy(learner, epsilon, generator), seeds,
+                     on_reset=lambda e, obs, infos: store(e, 0, obs, infos), on_step=on_step)
         return data, stats
 
 

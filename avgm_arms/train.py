@@ -214,12 +214,12 @@ class Trainer:
         training draws from is touched, so a run is the same with recording on or off.
         """
         from avgm_arms.recording import record_episodes
-        from avgm_arms.recording.sources import GreedyPolicy
+        from avgm_arms.rollout import LearnerPolicy
 
         env = self.runner.envs[0]
         path = self.run_dir / "recordings" / f"eval_{self.env_steps:09d}.rrd"
         path.parent.mkdir(exist_ok=True)
-        record_episodes(env, GreedyPolicy(env, self.learner), path, episodes=1,
+        record_episodes(env, LearnerPolicy(self.learner, explain=True), path, episodes=1,
                         seed=eval_seeds(self.cfg.seed, 1)[0])
 
     # -- checkpoints ----------------------------------------------------------------------------------

@@ -120,15 +120,16 @@ def test_interrupted_recording_is_complete(tmp_path):
     inner = make_policy(env, "random", seed=0)
     calls = {"n": 0}
 
-    def act(obs, infos):
-        calls["n"] += 1
-        if calls["n"] == 4:
-            raise KeyboardInterrupt
-        return inner(obs, infos)
+    class Interrupted:
+        def act(self, obs, infos):
+            calls["n"] += 1
+            if calls["n"] == 4:
+                raise KeyboardInterrupt
+            return inner.act(obs, infos)
 
     path = tmp_path / "cut.rrd"
     with pytest.raises(KeyboardInterrupt):
-        record_episodes(env, act, path, episodes=3)
+        record_episodes(env, Interrupted(), path, episodes=3)
     assert path.exists() and not (tmp_path / "cut.rrd.part").exists()
     data = read_rrd(path)
     assert len(column(data["/team/reward"]["temporal"], "Scalars:scalars")) == 3

@@ -250,6 +250,7 @@ def test_bad_hz_keeps_an_older_recording(tmp_path, capsys, hz):
 def test_a_recording_that_fails_before_any_episode_keeps_an_older_file(tmp_path):
     from avgm_arms.envs import make_env
     from avgm_arms.recording import record_episodes
+    from avgm_arms.rollout import make_policy
 
     old = tmp_path / "old.rrd"
     old.write_bytes(b"an older recording")
@@ -263,7 +264,7 @@ def test_a_recording_that_fails_before_any_episode_keeps_an_older_file(tmp_path)
 
     env.reset = reset
     with pytest.raises(Broken):
-        record_episodes(env, lambda obs, infos: ({}, {}), old, episodes=1)
+        record_episodes(env, make_policy(env, "random"), old, episodes=1)
     assert old.read_bytes() == b"an older recording" and not list(tmp_path.glob("*.part"))
 
 

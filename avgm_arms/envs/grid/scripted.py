@@ -56,18 +56,18 @@ def _distance(size: int, start, goal, blocked: set) -> float:
 
 
 class ScriptedLift:
-    """The scripted team as a policy (``act(obs, infos) -> (actions, {})``) for a grid lift task with
+    """The scripted team as a policy (:mod:`avgm_arms.rollout`'s protocol) for a grid lift task with
     still targets. It reads the task's static facts (map size, k, the attack offsets) from ``env`` once
-    and, every step, the agents' and targets' cells from the infos."""
+    and, every step, the agents' and targets' cells from each env's infos; one plan per env."""
 
     def __init__(self, env):
         self.agents = list(env.possible_agents)
         self.size, self.k, self.n = env.size, env.k, env.n
         self.offsets, self.attack_base = env.offsets, env.attack_base
-        self.plan: tuple[int, np.ndarray] | None = None
+        self.plans: list[tuple[int, np.ndarray] | None] = [None]
 
-    def reset(self) -> None:
-        self.plan = None
+    def reset(self, n_envs: int = 1) -> None:
+        self.plans = [None] * n_envs
 
     def _choose(self, pos: np.ndarray, targets: np.ndarray) -> tuple[int, np.ndarray] | None:
         lo, hi = 1, self.size - 2
@@ -92,15 +92,16 @@ class ScriptedLift:
                 best = (cost, c, goal)
         return None if best is None else (best[1], best[2])
 
-    def __call__(self, obs: dict, infos: dict) -> tuple[dict, dict]:
-        return dict(zip(self.agents, self.actions(infos).tolist())), {}
+    def act(self, obs: np.ndarray, infos: list[dict]) -> tuple[np.ndarray, dict]:
+        return np.stack([self.actions(e, inf) for e, inf in enumerate(infos)]), {}
 
-    def actions(self, infos: dict) -> np.ndarray:
+    def actions(self, e: int, infos: dict) -> np.ndarray:
+        """Env e's actions (N,) from its infos."""
         pos = np.stack([infos[a]["cell"] for a in self.agents])
         targets = np.array(infos[self.agents[0]]["target_cells"], dtype=np.int64).reshape(-1, 2)
-        if self.plan is None:
-            self.plan = self._choose(pos, targets) or (-1, pos.copy())
-        c, goal = self.plan
+        if self.plans[e] is None:
+            self.plans[e] = self._choose(pos, targets) or (-1, pos.copy())
+        c, goal = self.plans[e]
         if c < 0:  # no cargo has k free sides (cargo in the corners): stay
             return np.full(self.n, _STAY)
         cargo = targets[c]
