@@ -3,7 +3,7 @@
 Entity paths:
     world/<body>/<geom>    every geom with its real shape, size and colour, posed in its body (static)
     world/<body>           the body's world pose (Transform3D) at ``hz`` frames per simulated second
-    world/target           the height the payload's base must reach (static ring)
+    world/target           the height the payload's base must reach (static outline: drum rim or beam edges)
     world/visibility       lines from each pad to the pads it sees (per macro-step)
     payload/lift, payload/tilt   Scalars per recorded frame
 """
@@ -85,11 +85,10 @@ class MujocoSceneLogger:
             pos = m.geom_pos[g] + (0 if offset is None else _rotate(m.geom_quat[g], offset))
             log(path, rr.Transform3D(translation=pos, quaternion=_xyzw(m.geom_quat[g])), static=True)
             log(path, shape, static=True)
-        # target height: a ring of the drum's radius at rest height + target height
+        # target height: the payload's outline (the drum's rim, the beam's edges) at rest height + target height
         spec, cfg = self.env.physics.spec, self.env.cfg
-        angle = np.linspace(0, 2 * np.pi, 65)
         z = self.env.physics.rest_height + cfg.target_height
-        ring = np.stack([spec.drum_radius * np.cos(angle), spec.drum_radius * np.sin(angle), np.full_like(angle, z)], 1)
+        ring = np.concatenate([spec.outline, np.full((len(spec.outline), 1), z)], axis=1)
         log("world/target", rr.LineStrips3D([ring], colors=[[40, 200, 80]], radii=[0.002]), static=True)
 
     def log_reset(self) -> None:

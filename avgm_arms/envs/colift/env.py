@@ -18,6 +18,7 @@ from avgm_arms.config import StrictModel
 from avgm_arms.envs.base import EnvInfo, TeamEnv
 from avgm_arms.envs.colift import controllers as ctl
 from avgm_arms.envs.colift.physics import ColiftPhysics
+from avgm_arms.envs.colift.scene import beam_bunched_tilt, beam_lean_lift, beam_length, default_view_radius
 
 AT_HANDLE = 0.015  # a pad within this distance of its handle's top centre is "on the handle"
 OBS_AT_HANDLE = 10  # index of the own "on the handle" flag in the observation
@@ -28,8 +29,11 @@ class Config(StrictModel):
     """Co-lift task configuration (the ``env`` section of a config file)."""
 
     task: Literal["colift"] = "colift"
-    n_arms: int = pydantic.Field(2, ge=2, le=8, description="number of arms on the ring")
-    min_lifters: int = pydantic.Field(2, ge=2, le=5, description="k: arms needed to lift the payload (2..5)")
+    layout: Literal["ring", "beam"] = pydantic.Field(
+        "ring", description="ring: arms around a drum; beam: arms on both sides of a long beam")
+    n_arms: int = pydantic.Field(2, ge=2, le=12, description="number of arms (ring: 2..8, beam: 4..12)")
+    min_lifters: int = pydantic.Field(2, ge=2, le=6, description="k: arms needed to lift the payload "
+                                      "(ring: 2..5, beam: 2..6)")
     reward: float = pydantic.Field(1.0, ge=0, description="R, paid when the payload is held at the target")
     penalty: float = pydantic.Field(0.3, ge=0, description="P: energy of one macro-step of stalled lift")
     target_height: float = pydantic.Field(0.10, gt=0, le=0.3, description="lift (m) that counts as success")
@@ -41,13 +45,27 @@ class Config(StrictModel):
     weight_margin: float = pydantic.Field(0.5, gt=0, lt=1, description="payload weight = (k - margin) * lift_force")
     press_force: float = pydantic.Field(
         1.0, gt=0, description="most force (N) a lift drive pushes down with: a pad on a handle presses at most this")
-    view_radius: float = pydantic.Field(0.35, gt=0, description="an arm sees grippers within this distance (m)")
+    view_radius: float | None = pydantic.Field(
+        None, gt=0, description="an arm sees grippers within this distance (m); None: 0.35 on the ring, 2.5 handle "
+        "pitches (0.175) on the beam, so that an arm on its handle sees the 2 nearest either side")
     max_neighbours: int = pydantic.Field(3, ge=1, description="nearest visible arms in the observation")
     init_noise: float = pydantic.Field(0.01, ge=0, le=0.03, description="payload position jitter at reset (m)")
     seed: int | None = pydantic.Field(None, ge=0, le=2**32 - 1, description="seed used by the first reset() without a seed")
 
+    @property
+    def resolved_view_radius(self) -> float:
+        """``view_radius``, or the layout's default where it is None (ring 0.35 m, beam 0.175 m)."""
+        return self.view_radius if self.view_radius is not None else default_view_radius(self.layout)
+
     @pydantic.model_validator(mode="after")
     def _k_fits(self):
+        arms, ks = {"ring": ((2, 8), (2, 5)), "beam": ((4, 12), (2, 6))}[self.layout]
+        if not arms[0] <= self.n_arms <= arms[1]:
+            raise ValueError(f"n_arms ({self.n_arms}) must be in {arms[0]}..{arms[1]} for layout '{self.layout}' "
+                             f"(ring: 2..8, beam: 4..12)")
+        if self.min_lifters > ks[1]:
+            raise ValueError(f"min_lifters ({self.min_lifters}) must be in {ks[0]}..{ks[1]} for layout "
+                             f"'{self.layout}' (ring: 2..5, beam: 2..6)")
         if self.min_lifters > self.n_arms:
             raise ValueError(f"min_lifters ({self.min_lifters}) must not exceed n_arms ({self.n_arms})")
         pressing = (self.n_arms - self.min_lifters) * self.press_force
@@ -55,6 +73,28 @@ class Config(StrictModel):
             raise ValueError(
                 f"(n_arms - min_lifters) * press_force = {pressing:g} N must be under weight_margin * lift_force "
                 f"= {self.weight_margin * self.lift_force:g} N, or the arms that do not lift could hold the payload down")
+        if self.layout == "beam":
+            if 2 * self.min_lifters > self.n_arms:
+                raise ValueError(
+                    f"layout 'beam': min_lifters ({self.min_lifters}) must be at most n_arms / 2 ({self.n_arms // 2}): "
+                    f"more arms bunched at one end would straddle the beam's centre")
+            # Lifters at one end raise that end only, the far end on the floor. Leaning so, the beam's
+            # base centre is at most (L/2) sin(tilt) above rest: under max_tilt_deg it must stay below
+            # target_height (or lifters at one end, fewer than k, could succeed) ...
+            max_tilt = np.deg2rad(self.max_tilt_deg)
+            lean = beam_lean_lift(self.n_arms, max_tilt)
+            if lean >= self.target_height:
+                raise ValueError(
+                    f"layout 'beam': a {beam_length(self.n_arms):.3f} m beam leaning on one end at max_tilt_deg "
+                    f"({self.max_tilt_deg:g}) lifts its centre {lean:.3f} m >= target_height ({self.target_height:g}), "
+                    f"so lifters at one end could succeed; lower max_tilt_deg or n_arms, or raise target_height")
+            # ... and lifters bunched at one end, whose pads rise to target_height + LIFT_OVERSHOOT, tilt it
+            # past max_tilt_deg
+            tilt = np.rad2deg(beam_bunched_tilt(self.n_arms, self.target_height + ctl.LIFT_OVERSHOOT))
+            if tilt <= self.max_tilt_deg:
+                raise ValueError(
+                    f"layout 'beam': lifters bunched at one end of the {beam_length(self.n_arms):.3f} m beam tilt it "
+                    f"{tilt:.1f} deg, not past max_tilt_deg ({self.max_tilt_deg:g}); lower max_tilt_deg or n_arms")
         return self
 
 
@@ -66,7 +106,9 @@ class Env(TeamEnv):
     def __init__(self, cfg: Config):
         self.cfg = cfg
         n, k = cfg.n_arms, cfg.min_lifters
-        self.physics = ColiftPhysics(n, cfg.lift_force, k, cfg.weight_margin, cfg.timestep, cfg.press_force)
+        self.physics = ColiftPhysics(n, cfg.lift_force, k, cfg.weight_margin, cfg.timestep, cfg.press_force,
+                                     cfg.layout)
+        self._view_radius = cfg.resolved_view_radius
         n_act = len(ctl.ACTIONS)
         obs_dim = 3 + 3 + 3 + 1 + 1 + n_act + 3 + cfg.max_neighbours * NEIGHBOUR_FEATURES
         state_dim = 11 + n * (8 + n_act)
@@ -76,7 +118,7 @@ class Env(TeamEnv):
         ))
         m = self.physics.model
         self._ctrl_low, self._ctrl_high = m.actuator_ctrlrange[:, 0], m.actuator_ctrlrange[:, 1]
-        self._heading = self.physics.spec.arm_angles + np.pi
+        self._heading = self.physics.spec.headings
         self._max_tilt = np.deg2rad(cfg.max_tilt_deg)
 
     def agent_name(self, i: int) -> str:
@@ -141,7 +183,7 @@ class Env(TeamEnv):
         grip = self.physics.grip_pos
         relative = grip[None, :, :] - grip[:, None, :]  # (N, N, 3): [i, j] = grip_j - grip_i
         dist = np.linalg.norm(relative, axis=-1)
-        visible = dist <= self.cfg.view_radius
+        visible = dist <= self._view_radius
         np.fill_diagonal(visible, False)
         return visible, relative.astype(np.float32)
 
@@ -172,7 +214,7 @@ class Env(TeamEnv):
         order = np.argsort(dist, axis=1, kind="stable")[:, :k]
         present = np.take_along_axis(visible, order, axis=1)
         feats = np.concatenate([
-            present[..., None], np.take_along_axis(relative, order[..., None], axis=1) / cfg.view_radius,
+            present[..., None], np.take_along_axis(relative, order[..., None], axis=1) / self._view_radius,
             at_handle[order][..., None],
         ], axis=-1) * present[..., None]
         if feats.shape[1] < k:

@@ -22,8 +22,9 @@ _UNSTABLE = (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQPOS,
 class ColiftPhysics:
     """Model, data and index arrays for N arms and one payload."""
 
-    def __init__(self, n_arms, lift_force, min_lifters, weight_margin, timestep, press_force):
-        self.model, self.spec = build_scene(n_arms, lift_force, min_lifters, weight_margin, timestep, press_force)
+    def __init__(self, n_arms, lift_force, min_lifters, weight_margin, timestep, press_force, layout="ring"):
+        self.model, self.spec = build_scene(n_arms, lift_force, min_lifters, weight_margin, timestep, press_force,
+                                            layout)
         self.data = mujoco.MjData(self.model)
         m, n = self.model, n_arms
         name = lambda obj, s: mujoco.mj_name2id(m, obj, s)  # noqa: E731
