@@ -79,17 +79,29 @@ def control_array(q: np.ndarray, mid: np.ndarray, end: np.ndarray, grip: np.ndar
     (grasp_lift: drive at the force limit).
     """
     half = substeps // 2
-    start = np.where(step[:, None], mid, q)
-    targets = np.concatenate([_ramp(start, mid, half), _ramp(mid, end, substeps - half)])  # (S, N, 3)
+    start = np.where(step[:, None], mid, q).ravel()
+    mid, end = mid.ravel(), end.ravel()
+    targets = np.empty((substeps, start.size))  # (S, N * 3), actuator order of act_ids
+    np.multiply(_ramp_t(half), mid - start, out=targets[:half])
+    targets[:half] += start
+    np.multiply(_ramp_t(substeps - half), end - mid, out=targets[half:])
+    targets[half:] += mid
     control = np.empty((substeps, nu))
-    control[:, act_ids] = targets
+    control[:, act_ids.ravel()] = targets
     control[:, suction_ids] = grip
-    return np.clip(control, ctrl_low, ctrl_high)
+    np.maximum(control, ctrl_low, out=control)  # np.clip, without its per-call overhead
+    return np.minimum(control, ctrl_high, out=control)
 
 
 RAMP = 0.6
 
 
-def _ramp(start: np.ndarray, stop: np.ndarray, steps: int) -> np.ndarray:
-    t = np.minimum(np.arange(1, steps + 1) / (RAMP * steps), 1.0)[:, None, None]
-    return start + t * (stop - start)
+_RAMPS: dict[int, np.ndarray] = {}
+
+
+def _ramp_t(steps: int) -> np.ndarray:
+    """(steps, 1) ramp fractions: linear over the first ``RAMP`` of the steps, then 1 (cached)."""
+    t = _RAMPS.get(steps)
+    if t is None:
+        t = _RAMPS[steps] = np.minimum(np.arange(1, steps + 1) / (RAMP * steps), 1.0)[:, None]
+    return t

@@ -23,6 +23,7 @@ from avgm_arms.envs.colift.scene import beam_bunched_tilt, beam_lean_lift, beam_
 AT_HANDLE = 0.015  # a pad within this distance of its handle's top centre is "on the handle"
 OBS_AT_HANDLE = 10  # index of the own "on the handle" flag in the observation
 NEIGHBOUR_FEATURES = 5  # present, relative gripper position (3), neighbour on its handle
+_ONE_HOT = np.eye(len(ctl.ACTIONS))
 
 
 class Config(StrictModel):
@@ -142,10 +143,10 @@ class Env(TeamEnv):
 
     def _step(self, actions):
         cfg, ph = self.cfg, self.physics
-        q = ph.joint_pos
-        on_handle = ctl.inverse_kinematics(ph.handle_pos, ph.base_pos, self._heading,
+        q, handles = ph.joint_pos, ph.handle_pos
+        on_handle = ctl.inverse_kinematics(handles, ph.base_pos, self._heading,
                                            ph.spec.gripper_offset, ph.spec.turret_height)
-        lift_to = on_handle[:, 1] - (ph.handle_pos[:, 2] - ph.rest_handle_z) + cfg.target_height
+        lift_to = on_handle[:, 1] - (handles[:, 2] - ph.rest_handle_z) + cfg.target_height
         mid, end, grip = ctl.macro_targets(actions, q, on_handle, ph.suction, lift_to)
         control = ctl.control_array(q, mid, end, grip, actions == ctl.GRASP_LIFT, cfg.substeps, ph.act_ids, ph.suction_ids,
                                     self._ctrl_low, self._ctrl_high, ph.model.nu)
@@ -203,7 +204,7 @@ class Env(TeamEnv):
         at_handle = self._at_handle()
         payload = np.array([self._lift / cfg.target_height, self._tilt / self._max_tilt,
                             ph.payload_linvel[2]])
-        one_hot = np.eye(len(ctl.ACTIONS))[self._last_action]
+        one_hot = _ONE_HOT[self._last_action]
         own = np.concatenate([
             q / scale, qd, (ph.handle_pos - ph.grip_pos) / 0.3, ph.suction[:, None], at_handle[:, None],
             one_hot, np.broadcast_to(payload, (n, 3)),
@@ -225,7 +226,7 @@ class Env(TeamEnv):
         ph = self.physics
         arms = np.concatenate([
             ph.joint_pos, ph.joint_vel, ph.suction[:, None], self._at_handle()[:, None],
-            np.eye(len(ctl.ACTIONS))[self._last_action],
+            _ONE_HOT[self._last_action],
         ], axis=1)
         glob = np.concatenate([ph.payload_pos, ph.payload_quat, ph.payload_linvel, [self._lift]])
         return np.concatenate([glob, arms.ravel()]).astype(np.float32)

@@ -115,9 +115,10 @@ def beam_lifters(n_arms: int, k: int) -> list[int]:
 
 
 def beam_bunched_tilt(n_arms: int, rise: float) -> float:
-    """Least tilt (rad) of the beam when lifters bunched at its -x end raise their handles by ``rise``
-    and its far end stays on the floor: at least the end lifter (half a pitch from the end) rises
-    that far, so tilt >= asin(rise / (L - pitch / 2))."""
+    """Estimated tilt (rad) of the beam when lifters bunched at its -x end raise their handles by
+    ``rise`` and its far end stays on the floor: the end lifter (half a pitch from the end) rises that
+    far, so tilt = asin(rise / (L - pitch / 2)). Measured (results/colift_beam_physics.md): 29 deg for
+    an estimate of 25 (8 arms), 17 for 16 (12 arms); 45-61 for 63 with 4 arms (steep: the pads slip)."""
     return float(np.arcsin(min(1.0, rise / (beam_length(n_arms) - beam_pitch() / 2))))
 
 
