@@ -160,15 +160,20 @@ def scripted_policy(env) -> Policy:
 
 
 class ScriptedColift:
-    """k arms spread around the ring reach, then grasp_lift together once all k are at their handles."""
+    """k arms spread around the ring (or along the beam, symmetric about its centre) reach, then
+    grasp_lift together once all k are at their handles; the rest idle."""
 
     def __init__(self, env):
         from avgm_arms.envs.colift.env import OBS_AT_HANDLE
+        from avgm_arms.envs.colift.scene import beam_lifters
 
         names = env.action_names
         self.reach, self.lift, idle = names.index("reach"), names.index("grasp_lift"), names.index("idle")
         n, k = env.info.n_agents, env.cfg.min_lifters
-        self.team = np.round(np.arange(k) * n / k).astype(int)
+        if env.cfg.layout == "beam":
+            self.team = np.array(beam_lifters(n, k))
+        else:
+            self.team = np.round(np.arange(k) * n / k).astype(int)
         self.idle = np.full(n, idle)
         self.at_handle = OBS_AT_HANDLE
 

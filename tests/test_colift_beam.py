@@ -180,3 +180,13 @@ def test_beam_recording_draws_the_beam(tmp_path):
     assert all(col(f"/world/payload/handle_{i}", "Capsules3D:radii") for i in range(4))
     outline = np.array(col("/world/target", "LineStrips3D:strips")[0][0])
     assert np.ptp(outline[:, 0]) == pytest.approx(env.physics.spec.beam_length)
+
+
+@pytest.mark.parametrize("k", [2, 3, 4])
+def test_the_scripted_team_lifts_the_beam_for_any_k(k):
+    """`rollout --policy scripted` picks k lifters symmetric about the beam's centre (beam_lifters)."""
+    from avgm_arms.rollout import make_policy, run_episodes
+
+    env = make_env("configs/colift_beam_8arms.yaml", min_lifters=k)
+    (ep,) = run_episodes(env, make_policy(env, "scripted"), 1)
+    assert ep["success"] and ep["lone_lifts"] == 0

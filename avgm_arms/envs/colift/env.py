@@ -55,7 +55,7 @@ class Config(StrictModel):
 
     @property
     def resolved_view_radius(self) -> float:
-        """``view_radius``, or the layout's default where it is None (ring 0.35 m, beam 0.175 m)."""
+        """``view_radius``, or the layout's default where it is None (ring 0.35 m, beam 2.5 handle pitches = 0.12 m)."""
         return self.view_radius if self.view_radius is not None else default_view_radius(self.layout)
 
     @pydantic.model_validator(mode="after")
