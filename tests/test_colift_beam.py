@@ -182,11 +182,12 @@ def test_beam_recording_draws_the_beam(tmp_path):
     assert np.ptp(outline[:, 0]) == pytest.approx(env.physics.spec.beam_length)
 
 
-@pytest.mark.parametrize("k", [2, 3, 4])
-def test_the_scripted_team_lifts_the_beam_for_any_k(k):
-    """`rollout --policy scripted` picks k lifters symmetric about the beam's centre (beam_lifters)."""
+@pytest.mark.parametrize("n,k", [(8, 2), (8, 3), (8, 4), (10, 2)])
+def test_the_scripted_team_lifts_the_beam_for_any_k(n, k):
+    """`rollout --policy scripted` picks k lifters symmetric about the beam's centre (beam_lifters;
+    the ring's evenly spaced indices tilt a 10-arm beam with k = 2)."""
     from avgm_arms.rollout import make_policy, run_episodes
 
-    env = make_env("configs/colift_beam_8arms.yaml", min_lifters=k)
+    env = make_env("configs/colift_beam_8arms.yaml", n_arms=n, min_lifters=k)
     (ep,) = run_episodes(env, make_policy(env, "scripted"), 1)
     assert ep["success"] and ep["lone_lifts"] == 0
