@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import os
+
 from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
 import torch
+
+from avgm_arms.config import ConfigError
 
 from avgm_arms.envs.base import EnvInfo
 
@@ -64,6 +68,11 @@ class ReplayBuffer:
 
     def __init__(self, info: EnvInfo, capacity: int):
         self.info, self.capacity = info, capacity
+        need = capacity * sum(v.nbytes for v in empty_episodes(info, 1).values())
+        have = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+        if need > have:
+            raise ConfigError(f"train.buffer_size: {capacity} episodes need {need / 2**30:.1f} GiB, more than "
+                              f"this machine's {have / 2**30:.1f} GiB of memory")
         self.data = empty_episodes(info, capacity)
         self.size = 0
         self.pos = 0

@@ -18,9 +18,9 @@ resume, so a kill at any moment leaves no torn file and no duplicate row.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import errno
 import fcntl
-import io
 import json
 import os
 import platform
@@ -41,6 +41,8 @@ from avgm_arms.envs import env_config, env_from_config
 from avgm_arms.learners import ALGOS, AVGMConfig, QPLEXConfig, WQMIXConfig, learner_class
 
 CHECKPOINT_FORMAT = "avgm-arms checkpoint 1"
+#: what every checkpoint holds (RunDir.save_checkpoint; older ones lack only "format")
+CHECKPOINT_KEYS = {"learner", "buffer", "rng", "act_gen", "torch_rng", "counters", "window", "last_eval"}
 #: packages whose versions every run records
 PACKAGES = ("avgm-arms", "torch", "numpy", "mujoco", "magent2", "pettingzoo", "gymnasium", "rerun-sdk")
 
@@ -132,9 +134,11 @@ def _replace_atomically(path: Path, write) -> None:
     try:
         write(tmp)
         os.replace(tmp, path)
-    except OSError as exc:
-        tmp.unlink(missing_ok=True)
-        raise RunError(f"could not write {path} ({exc.strerror or exc}); the previous {path.name} is kept") from None
+    except (OSError, RuntimeError) as exc:  # torch.save reports a short write as RuntimeError
+        why = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc).strip().splitlines()[0]
+        raise RunError(f"could not write {path} ({why}); the previous {path.name} is kept") from None
+    finally:
+        tmp.unlink(missing_ok=True)  # gone after the rename; removed if the write failed
 
 
 def atomic_write_text(text: str, path: Path) -> None:
@@ -155,8 +159,10 @@ def read_checkpoint(path: Path) -> dict[str, Any]:
     except Exception as exc:  # a torn, empty or foreign file: pickle, zip and torch errors alike
         raise ConfigError(f"{path} is not a readable checkpoint ({type(exc).__name__}); "
                           "it may be damaged: delete it to restart the run") from None
-    if not isinstance(state, dict) or not {"learner", "counters"} <= state.keys():
-        raise ConfigError(f"{path} is not an avgm-arms checkpoint")
+    learner = state.get("learner") if isinstance(state, dict) else None
+    if (not isinstance(state, dict) or not CHECKPOINT_KEYS <= state.keys() or state.get("format", CHECKPOINT_FORMAT)
+            != CHECKPOINT_FORMAT or not isinstance(learner, dict) or "nets" not in learner):
+        raise ConfigError(f"{path} is not an avgm-arms checkpoint of this version")
     return state
 
 
@@ -199,9 +205,9 @@ class RunDir:
         if run.path.is_dir():
             names = {p.name for p in run.path.iterdir()}
             foreign = sorted(names - set(cls.OWN))
-            if foreign or (names - {".lock"} and not run.config_path.is_file()):
+            if foreign or (names - {".lock"} and not run.is_ours()):
                 raise ConfigError(f"--out: {run.path} holds files that are not an avgm-arms run "
-                                  f"({', '.join(foreign[:3]) or 'no config.yaml'}); choose a new directory")
+                                  f"({', '.join(foreign[:3]) or 'no config.yaml of a run'}); choose a new directory")
         try:
             run.path.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
@@ -238,10 +244,12 @@ class RunDir:
 
     def lock(self) -> None:
         """Hold ``.lock`` for the life of this process: a second writer gets a one-line error."""
-        try:
-            f = (self.path / ".lock").open("a+")
+        try:  # O_NOFOLLOW: a .lock that is a link must not truncate what it points to
+            fd = os.open(self.path / ".lock", os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o644)
+            f = os.fdopen(fd, "r+")
         except OSError as exc:
-            raise ConfigError(f"{self.path}: cannot write ({exc.strerror})") from None
+            raise ConfigError(f"{self.path}/.lock: cannot open it ({exc.strerror}); remove it if no "
+                              "training runs there") from None
         try:
             fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError as exc:
@@ -260,6 +268,14 @@ class RunDir:
         for name in ("metrics.csv", "summary.json"):
             (self.path / name).unlink(missing_ok=True)
         shutil.rmtree(self.path / "tb", ignore_errors=True)
+
+    def is_ours(self) -> bool:
+        """Written by ``avgm-arms train``: its config.yaml carries the provenance train writes."""
+        try:
+            data = load_yaml(self.config_path)
+        except ConfigError:
+            return False
+        return isinstance(data.get("provenance"), dict) and "algo" in data and "env" in data
 
     # -- files ----------------------------------------------------------------------------------------
     @property
@@ -287,22 +303,45 @@ class RunDir:
         atomic_write_text(text + "\n", self.path / "summary.json")
 
     def append_metrics(self, row: dict[str, Any], columns: tuple[str, ...]) -> None:
-        new = not self.metrics.exists()
-        with self.metrics.open("a", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=columns)
-            if new:
-                w.writeheader()
-            w.writerow(row)
+        """Append one row (the header first into a new or empty file); a failed write stops the run
+        and a resume cuts whatever it left."""
+        try:
+            new = not self.metrics.exists() or self.metrics.stat().st_size == 0
+            with self.metrics.open("a", newline="") as f:
+                w = csv.DictWriter(f, fieldnames=columns)
+                if new:
+                    w.writeheader()
+                w.writerow(row)
+        except OSError as exc:
+            raise RunError(f"could not append to {self.metrics} ({exc.strerror or exc}); "
+                           f"--resume {self.path} continues from the last checkpoint") from None
 
     def cut_metrics(self, last_step: int) -> None:
-        """Drop rows after ``last_step`` (written after the checkpoint a resume starts from)."""
+        """Keep the header and the whole rows up to ``last_step`` (the checkpoint a resume starts
+        from): rows written after it, and a row torn by a kill or a full disk, go."""
         if not self.metrics.exists():
             return
-        lines = self.metrics.read_text().splitlines(keepends=True)
-        rows = list(csv.DictReader(io.StringIO("".join(lines))))
-        keep = sum(1 for r in rows if float(r["env_steps"]) <= last_step)
-        if keep < len(rows):
-            atomic_write_text("".join(lines[: keep + 1]), self.metrics)
+        try:
+            lines = self.metrics.read_text(encoding="utf-8").splitlines(keepends=True)
+        except UnicodeDecodeError:
+            raise ConfigError(f"{self.metrics} is damaged (not text); move it away to resume") from None
+        if not lines or not lines[0].endswith("\n"):
+            self.metrics.unlink()  # empty or a torn header: rewritten by the next row
+            return
+        width = len(next(csv.reader([lines[0]])))
+        keep = [lines[0]]
+        for line in lines[1:]:
+            cells = next(csv.reader([line]), [])
+            if not line.endswith("\n") or len(cells) != width:
+                break  # torn: it and anything after it are not whole rows
+            try:
+                if float(cells[0]) > last_step:
+                    break
+            except ValueError:
+                break
+            keep.append(line)
+        if len(keep) < len(lines):
+            atomic_write_text("".join(keep), self.metrics)
 
     def tensorboard(self, purge_after: int | None = None):
         """A SummaryWriter; after a resume, TensorBoard hides the events past the checkpoint."""
@@ -332,10 +371,16 @@ def check_resume_compatible(saved: RunConfig, new: RunConfig) -> None:
         if changed:
             raise ConfigError(f"--resume: {section}.{changed[0]} cannot change ({old[changed[0]]!r} -> "
                               f"{now[changed[0]]!r}): the checkpoint's networks depend on it")
-    for field in ("task", "n_arms", "n_agents", "max_neighbours"):
-        if saved.env.get(field) != new.env.get(field):
-            raise ConfigError(f"--resume: env.{field} cannot change ({saved.env.get(field)!r} -> "
-                              f"{new.env.get(field)!r}): the checkpoint's networks depend on it")
+    if saved.env["task"] != new.env["task"]:
+        raise ConfigError(f"--resume: env.task cannot change ({saved.env['task']!r} -> {new.env['task']!r})")
+    if new.env != saved.env:  # what the networks and the replay buffer are sized by must stay
+        before, after = (dataclasses.asdict(env_from_config(c.env_model).info) for c in (saved, new))
+        changed = [k for k in before if before[k] != after[k]]
+        if changed:
+            fields = ", ".join(sorted(k for k in new.env if new.env[k] != saved.env.get(k)))
+            raise ConfigError(f"--resume: env.{fields} changes the task's {changed[0]} ({before[changed[0]]!r} "
+                              f"-> {after[changed[0]]!r}); the checkpoint's networks and replay buffer "
+                              "depend on it")
 
 
 def env_overrides(overrides: list[str], command: str) -> dict[str, Any]:

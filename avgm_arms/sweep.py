@@ -64,9 +64,13 @@ def read_summary(run_dir: Path) -> dict[str, Any] | None:
     if not path.is_file():
         return None
     try:
-        return json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError):
+        summary = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
         return None  # a damaged summary: resume the run, which writes it again
+    fields = {"algo": str, "seed": int, "env_steps": int, "success_rate": float, "return_per_agent": float}
+    if not isinstance(summary, dict) or not all(isinstance(summary.get(k), t) for k, t in fields.items()):
+        return None  # not a summary of ours: the same
+    return summary
 
 
 def plan(config: str, algos: list[str], seeds: list[int], overrides: list[str], out: Path) -> list[Job]:

@@ -127,12 +127,20 @@ def test_interrupted_recording_is_complete(tmp_path):
                 raise KeyboardInterrupt
             return inner.act(obs, infos)
 
+    from avgm_arms.config import Interrupted as Stopped
+
     path = tmp_path / "cut.rrd"
-    with pytest.raises(KeyboardInterrupt):
+    with pytest.raises(Stopped, match="episode"):
         record_episodes(env, Interrupted(), path, episodes=3)
     assert path.exists() and not (tmp_path / "cut.rrd.part").exists()
     data = read_rrd(path)
     assert len(column(data["/team/reward"]["temporal"], "Scalars:scalars")) == 3
+    # cut short again over the complete file: that file stays, the new part goes beside it
+    before = path.read_bytes()
+    calls["n"] = 0
+    with pytest.raises(Stopped, match="cut.interrupted.rrd"):
+        record_episodes(env, Interrupted(), path, episodes=3)
+    assert path.read_bytes() == before and (tmp_path / "cut.interrupted.rrd").is_file()
 
 
 def _cli(*args):

@@ -142,7 +142,8 @@ def test_a_damaged_or_foreign_checkpoint_is_one_line(finished_run, tmp_path, cap
 
 @pytest.mark.parametrize("override,needle", [
     ("algo=vdn", "algo cannot change"),
-    ("env.n_agents=3", "env.n_agents cannot change"),
+    ("env.n_agents=3", "env.n_agents changes the task's n_agents"),
+    ("env.episode_limit=3", "env.episode_limit changes the task's episode_limit"),
     ("model.hidden=32", "model.hidden cannot change"),
 ])
 def test_resume_cannot_change_the_networks(finished_run, tmp_path, capsys, override, needle):
@@ -372,3 +373,136 @@ def test_an_env_pickles_with_its_random_stream(task):
         for a in env.possible_agents:
             np.testing.assert_array_equal(obs_a[a], obs_b[a])
         np.testing.assert_array_equal(env.state(), twin.state())
+
+
+# -- a second probe's findings ---------------------------------------------------------------------------
+def test_a_short_write_inside_torch_save_keeps_the_old_checkpoint(finished_run, tmp_path, monkeypatch, capsys):
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(finished_run, run)
+    before = (run / "checkpoint.pt").read_bytes()
+
+    def short(obj, f, *a, **k):
+        Path(f).write_bytes(b"half")
+        raise RuntimeError("[enforce fail at inline_container.cc:672] . unexpected pos 428672 vs 428564")
+
+    monkeypatch.setattr(torch, "save", short)
+    one_line_error(capsys, cli(["train", "--resume", str(run), "env_steps=800"]), "unexpected pos", expect=1)
+    assert (run / "checkpoint.pt").read_bytes() == before and not list(run.glob(".*.tmp"))
+
+
+def test_a_full_disk_while_appending_metrics_is_one_line(tmp_path, monkeypatch, capsys):
+    real = csv.DictWriter.writerow
+
+    def writerow(self, row):
+        if str(row.get("env_steps", "")).isdigit() and int(row["env_steps"]) >= 400:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real(self, row)
+
+    monkeypatch.setattr(csv.DictWriter, "writerow", writerow)
+    one_line_error(capsys, cli(["train", MATRIX, *SMALL, "env_steps=800", "--out", str(tmp_path / "r")]),
+                   "No space left", expect=1)
+
+
+@pytest.mark.parametrize("damage", ["empty", "no final newline", "torn row"])
+def test_resume_repairs_a_damaged_metrics_file(tmp_path, monkeypatch, damage):
+    full = tmp_path / "full"
+    train(MATRIX, SMALL + ["env_steps=1200"], out=full)
+    run = tmp_path / "cut"
+    with monkeypatch.context() as m:
+        die_after_eval_at(m, 800)  # rows to 800, checkpoint at 800
+        with pytest.raises(SystemExit):
+            train(MATRIX, SMALL + ["env_steps=1200"], out=run)
+    text = (run / "metrics.csv").read_text()
+    cut = {"empty": "", "no final newline": text[:-1], "torn row": text[: len(text) - 30]}[damage]
+    (run / "metrics.csv").write_text(cut)
+    saved = torch.load(run / "checkpoint.pt", weights_only=False)["counters"]["last_eval_step"]
+    train(None, [], resume=run)
+    if damage == "empty":  # the lost rows stay lost; what follows is whole, under a header
+        assert rows(run) == [r for r in rows(full) if int(r["env_steps"]) > saved]
+    else:  # the torn row is cut with the rows past the checkpoint, then written again
+        assert rows(run) == rows(full)
+
+
+def test_tiny_hz_records_one_frame_per_step(tmp_path, capsys):
+    assert cli(["record", "configs/colift_2arms.yaml", "--hz", "1e-300", "--out", str(tmp_path / "t.rrd")]) == 0
+    assert (tmp_path / "t.rrd").is_file()
+
+
+def test_a_config_that_is_not_utf8_is_one_line(tmp_path, capsys):
+    bad = tmp_path / "latin1.yaml"
+    bad.write_bytes(b"# caf\xe9\n" + Path(MATRIX).read_bytes())
+    one_line_error(capsys, cli(["train", str(bad), "--out", str(tmp_path / "x")]), "UTF-8")
+
+
+def test_a_damaged_sweep_summary_means_unfinished(tmp_path):
+    from avgm_arms.sweep import read_summary
+
+    for content in (b"\xff\xfe", b"[1, 2]", b'{"env_steps": "x"}'):
+        (tmp_path / "summary.json").write_bytes(content)
+        assert read_summary(tmp_path) is None
+
+
+@pytest.mark.parametrize("argv,needle", [
+    (["rollout", "configs/colift_2arms.yaml", "env.lift_force=0.1"], "env.lift_force"),
+    (["train", MATRIX, "train.buffer_size=100000000000000", "--out", "OUT"], "train.buffer_size"),
+    (["train", MATRIX, "env.reward=1.0e+308", "--out", "OUT"], "env.reward"),
+])
+def test_values_the_physics_or_memory_cannot_take(tmp_path, capsys, argv, needle):
+    one_line_error(capsys, cli([str(tmp_path / "x") if a == "OUT" else a for a in argv]), needle)
+
+
+@pytest.mark.parametrize("state", [{"learner": {"nets": {}}, "counters": {}}, "learner-5", "other-format"])
+def test_a_checkpoint_missing_parts_is_one_line(finished_run, tmp_path, capsys, state):
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(finished_run, run)
+    full = torch.load(run / "checkpoint.pt", weights_only=False)
+    if state == "learner-5":
+        state = {**full, "learner": 5}
+    elif state == "other-format":
+        state = {**full, "format": "avgm-arms checkpoint 99"}
+    torch.save(state, run / "checkpoint.pt")
+    one_line_error(capsys, cli(["train", "--resume", str(run), "env_steps=800"]), "not an avgm-arms checkpoint")
+    one_line_error(capsys, cli(["eval", str(run)]), "not an avgm-arms checkpoint")
+
+
+def test_a_folder_with_a_config_of_its_own_is_not_taken_for_a_run(tmp_path, capsys):
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "config.yaml").write_text("algo: qmix\n")
+    (mine / "metrics.csv").write_text("data\n")
+    one_line_error(capsys, cli(["train", MATRIX, "--out", str(mine)]), "not an avgm-arms run")
+    assert (mine / "config.yaml").read_text() == "algo: qmix\n" and (mine / "metrics.csv").read_text() == "data\n"
+
+
+def test_a_lock_that_is_a_link_is_not_followed(finished_run, tmp_path, capsys):
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(finished_run, run)
+    victim = tmp_path / "victim.txt"
+    victim.write_text("precious")
+    (run / ".lock").unlink()
+    (run / ".lock").symlink_to(victim)
+    one_line_error(capsys, cli(["train", "--resume", str(run), "env_steps=800"]), ".lock")
+    assert victim.read_text() == "precious"
+
+
+@pytest.mark.parametrize("call,needle", [
+    (lambda e: e.step(None), "takes a dict"),
+    (lambda e: e.step([0, 0]), "takes a dict"),
+    (lambda e: e.reset(seed=-1), "seed"),
+    (lambda e: e.reset(seed=1.5), "seed"),
+    (lambda e: e.reset(options=5), "options"),
+    (lambda e: e.observation_space("bogus"), "unknown agent"),
+])
+def test_env_api_misuse_names_the_argument(call, needle):
+    from avgm_arms.envs import make_env
+
+    env = make_env("matrix")
+    env.reset()
+    with pytest.raises(ValueError, match=needle):
+        call(env)

@@ -67,10 +67,16 @@ class TeamEnv(ParallelEnv):
         return f"agent_{i}"
 
     def observation_space(self, agent):
+        self._check_agent(agent)
         return self._obs_space
 
     def action_space(self, agent):
+        self._check_agent(agent)
         return self._act_space
+
+    def _check_agent(self, agent) -> None:
+        if agent not in self.possible_agents:
+            raise ValueError(f"unknown agent {agent!r}; agents are {self.possible_agents}")
 
     # -- PettingZoo API -------------------------------------------------------------------------
     def reset(self, seed: int | None = None, options: dict | None = None):
@@ -95,6 +101,10 @@ class TeamEnv(ParallelEnv):
 
         ``seed`` None: the first reset uses ``cfg.seed``, later ones continue the env's generator.
         """
+        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0):
+            raise ValueError(f"reset(seed=...): expected None or an integer >= 0, got {seed!r}")
+        if options is not None and not isinstance(options, dict):
+            raise ValueError(f"reset(options=...): expected None or a dict, got {type(options).__name__}")
         if seed is None and not hasattr(self, "_rng"):
             seed = getattr(self.cfg, "seed", None)
         if seed is not None or not hasattr(self, "_rng"):
@@ -132,6 +142,9 @@ class TeamEnv(ParallelEnv):
     def action_array(self, actions: dict) -> np.ndarray:
         """Actions dict -> int array (N,); a missing agent or an out-of-range action is a ValueError."""
         n = self.info.n_actions
+        if not isinstance(actions, dict):
+            raise ValueError(f"step() takes a dict {{agent: action}} for {self.possible_agents}, got "
+                             f"{type(actions).__name__}")
         out = np.empty(len(self.possible_agents), dtype=np.int64)
         for i, agent in enumerate(self.possible_agents):
             if agent not in actions:

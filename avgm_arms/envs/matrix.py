@@ -36,8 +36,8 @@ class Config(StrictModel):
     n_actions: int = Field(3, ge=2, description="action 0 cooperates, the others are lazy")
     min_cooperators: int | None = Field(
         None, ge=1, description="k: cooperators needed for R (default: every agent)")
-    reward: float = Field(1.0, gt=0, description="R: team payoff when at least k agents cooperate")
-    penalty: float = Field(2.0, ge=0, description="P: team cost when 1..k-1 agents cooperate")
+    reward: float = Field(1.0, gt=0, le=1e6, description="R: team payoff when at least k agents cooperate")
+    penalty: float = Field(2.0, ge=0, le=1e6, description="P: team cost when 1..k-1 agents cooperate")
 
     @model_validator(mode="after")
     def _k_at_most_n(self):

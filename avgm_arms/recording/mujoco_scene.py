@@ -54,7 +54,7 @@ class MujocoSceneLogger:
         ph = env.physics
         self.model = ph.model
         self.dt = self.model.opt.timestep
-        self.stride = max(1, int(round(1.0 / (hz * self.dt))))
+        self.stride = max(1, min(int(round(1.0 / (hz * self.dt))), 2**31))  # tiny hz: one frame per step
         m = self.model
         self.bodies = list(range(1, m.nbody))  # the world body does not move
         self.body_paths = [f"world/{_entity(m.body(b).name)}" for b in self.bodies]

@@ -35,9 +35,10 @@ SIM_TIME, MACRO_STEP, EPISODE = "sim_time", "macro_step", "episode"
 class Recording:
     """An ``.rrd`` file being written. Use as a context manager: the file appears, complete, on exit.
 
-    Data streams to ``<path>.part`` and is renamed to ``<path>`` when the recording closes, on normal
-    exit, on an exception and on Ctrl-C alike, so a reader never sees a half-written file under the
-    final name. Series are buffered per episode and sent as columns (one Rerun call per entity and
+    Data streams to ``<path>.part`` and is renamed to ``<path>`` when the recording closes, so a reader
+    never sees a half-written file under the final name. A recording cut short (an exception, Ctrl-C,
+    SIGTERM) is kept too, complete up to where it stopped, but never over an existing file: then it
+    goes to ``<stem>.interrupted.rrd`` beside it (``final_path`` says where). Series are buffered per episode and sent as columns (one Rerun call per entity and
     episode instead of one per value: logging calls, not data, are what recording costs).
     """
 
@@ -51,6 +52,8 @@ class Recording:
         if not parent.is_dir() or not os.access(parent, os.W_OK):
             raise ConfigError(f"--out: cannot write '{self.path}': directory '{parent}' is missing or not writable")
         self.part = self.path.with_name(self.path.name + ".part")
+        self.replaces = self.path.exists()
+        self.final_path: Path | None = None
         self.agents = agents
         self.action_names = action_names
         self.rec = rr.RecordingStream(APP_ID, recording_id=str(uuid.uuid4()))
@@ -67,12 +70,18 @@ class Recording:
     def __enter__(self) -> Recording:
         return self
 
-    def __exit__(self, *exc) -> None:
-        self.close()
+    def __exit__(self, exc_type, exc, tb) -> None:
+        self.close(cut_short=exc_type is not None)
+        if exc_type is KeyboardInterrupt:
+            from avgm_arms.config import Interrupted
 
-    def close(self) -> None:
+            kept = f"the {self.episode + 1} episode(s) begun are in {self.final_path}" if self.final_path \
+                else "nothing was recorded"
+            raise Interrupted(f"interrupted; {kept}") from None
+
+    def close(self, cut_short: bool = False) -> None:
         """Finish the file. A recording that holds no episode (it failed or was stopped before the
-        first reset) is discarded, so it never replaces an older file of the same name."""
+        first reset) is discarded; one cut short does not replace an older file of the same name."""
         for flush in self.flushers[::-1]:
             flush()
         self.rec.flush()
@@ -80,7 +89,11 @@ class Recording:
         if self.episode < 0:
             self.part.unlink(missing_ok=True)
         elif self.part.exists():
-            os.replace(self.part, self.path)
+            final = self.path
+            if cut_short and self.replaces:
+                final = self.path.with_name(self.path.stem + ".interrupted.rrd")
+            os.replace(self.part, final)
+            self.final_path = final
 
     def blueprint(self, scene: rrb.View, task_series: list[rrb.View] = ()) -> None:
         """Open on the scene beside the team, task and per-agent time series."""

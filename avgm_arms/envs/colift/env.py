@@ -35,8 +35,8 @@ class Config(StrictModel):
     n_arms: int = pydantic.Field(2, ge=2, le=12, description="number of arms (ring: 2..8, beam: 4..12)")
     min_lifters: int = pydantic.Field(2, ge=2, le=6, description="k: arms needed to lift the payload "
                                       "(ring: 2..5, beam: 2..6)")
-    reward: float = pydantic.Field(1.0, ge=0, description="R, paid when the payload is held at the target")
-    penalty: float = pydantic.Field(0.3, ge=0, description="P: energy of one macro-step of stalled lift")
+    reward: float = pydantic.Field(1.0, ge=0, le=1e6, description="R, paid when the payload is held at the target")
+    penalty: float = pydantic.Field(0.3, ge=0, le=1e6, description="P: energy of one macro-step of stalled lift")
     target_height: float = pydantic.Field(0.10, gt=0, le=0.3, description="lift (m) that counts as success")
     max_tilt_deg: float = pydantic.Field(10.0, gt=0, le=90, description="largest tilt that counts as success")
     max_steps: int = pydantic.Field(25, gt=0, description="macro-steps before truncation")

@@ -36,6 +36,8 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from avgm_arms.config import ConfigError
+
 # avgm_arms/assets: the MJCF ships inside the package (package data in pyproject.toml), so a wheel
 # finds it wherever it is installed, as Gymnasium-Robotics and dm_control find theirs.
 ASSETS = Path(__file__).resolve().parents[2] / "assets"
@@ -237,6 +239,10 @@ def build_scene(
         body.add_site(name=f"handle_{i}", pos=[*xy, top], size=[0.006, 0, 0], rgba=[0, 1, 0, 1])
     handles_mass = n_arms * template.mass
     scene.delete(template)
+    if payload_mass <= 1.5 * handles_mass:  # the payload body itself would weigh (almost) nothing
+        least = 1.5 * handles_mass * GRAVITY / (min_lifters - weight_margin)
+        raise ConfigError(f"env.lift_force: {lift_force} N makes a payload lighter than its {n_arms} handles; "
+                          f"at least {least:.2f} N with n_arms {n_arms}, min_lifters {min_lifters}")
     main.mass = payload_mass - handles_mass
 
     for i, (xy, h) in enumerate(zip(base_xy, headings)):

@@ -42,8 +42,8 @@ NEIGHBOUR_FEATURES = 3  # present, dx / view_range, dy / view_range
 # -- config fields shared by the four tasks (each task module lists them with its own defaults) ----
 MapSize = Annotated[int, Field(ge=4, le=64, description="side of the square map, MAgent's border walls "
                                                         "included (interior = map_size - 2)")]
-Reward = Annotated[float, Field(ge=0, description="R: paid for each target lifted/captured by enough agents")]
-Penalty = Annotated[float, Field(ge=0, description="P: paid by each attacking agent that achieved no cooperation")]
+Reward = Annotated[float, Field(ge=0, le=1e6, description="R: paid for each target lifted/captured by enough agents")]
+Penalty = Annotated[float, Field(ge=0, le=1e6, description="P: paid by each attacking agent that achieved no cooperation")]
 ViewRange = Annotated[int, Field(ge=1, le=10, description="radius of the circular view (cells); "
                                                           "an agent sees cells with dx^2 + dy^2 <= r^2")]
 MaxSteps = Annotated[int, Field(gt=0, description="steps before truncation")]
