@@ -318,3 +318,20 @@ def test_explain_searches_z_among_the_candidate_categories():
     torch.testing.assert_close(coll[:, 0].amax(-1).gather(-1, out["z"].unsqueeze(-1)).squeeze(-1), best.amax(-1))
     # q_p is the executed policy whatever the search
     torch.testing.assert_close(learner.explain(obs, None)["q_p"], learner.nets["policy"](x)[0][:, 0])
+
+
+def test_alone_td_adds_the_independent_q_alone_loss_on_its_rows():
+    """alone_td=team adds (Q_alone - y_alone)^2 where M_i > 0 to the critic loss; all adds it on every
+    row; off (the paper) adds nothing. Same init and batch: the critic steps differ exactly so."""
+    inf = info()
+    batch = random_batch(inf)
+
+    def critic_step(mode):
+        torch.manual_seed(0)
+        lrn = AVGMLearner(inf, run_cfg(avgm={"alone_td": mode, "z_dim": 6}, train={"grad_norm_clip": 1e9}))
+        before = [p.detach().clone() for p in lrn.nets["critic"].parameters()]
+        lrn.update(batch)
+        return torch.cat([(p.detach() - b).flatten() for p, b in zip(lrn.nets["critic"].parameters(), before)])
+
+    off, team, every = critic_step("off"), critic_step("team"), critic_step("all")
+    assert not torch.allclose(off, team) and not torch.allclose(team, every) and not torch.allclose(off, every)

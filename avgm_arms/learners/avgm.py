@@ -17,8 +17,7 @@ Losses per update (three RMSprop optimisers: critic + mixer, policy, encoder + r
   L_TD (Q_tot(s, u) - y)^2, y = r + gamma Q_tot^-(s', max_a Q_c^-(tau', z', a))  (Eq. 6)
        z' from the replayed next actions (the reference code; the paper's max over u_{t+1} is
        not defined once u is replaced by categories)
-       + (``alone_td``) an independent TD loss on Q_alone where M_i > 0, so that the lazy action
-       a_l = argmax Q_alone is trained where agents always see each other
+       (+ with ``alone_td=team``, an option: an independent TD loss on Q_alone where M_i > 0)
   L_p  (Q_p(tau, a) - phi*(tau, a))^2 where M_i > 0, (Q_p - Q_alone)^2 where M_i = 0  (Eq. 11)
        phi*(a) = Q_coll(z*, a) - Q_coll(z*, a_l), (z*, a*) = argmax_{z, a} Q_coll    (Eq. 10)
        z* searched over the categories (codes) of candidate neighbour actions (:func:`candidate_actions`:
@@ -69,10 +68,10 @@ class AVGMConfig(StrictModel):
     sample_z: bool = Field(False, description="train the encoder on sampled categories z ~ f(u^-) "
                            "(Gumbel straight-through) instead of the argmax (straight-through, as the "
                            "reference code); the critic always gets the argmax")
-    alone_td: Literal["team", "all", "off"] = Field(
-        "team", description="independent TD loss on Q_alone (team reward) where M_i > 0, so that "
-        "Q_alone is trained on every transition (the mixed TD trains it where M_i = 0); all: on every "
-        "row, competing there with the mixed TD; off: the mixed TD only (the paper and reference code)")
+    alone_td: Literal["off", "team", "all"] = Field(
+        "off", description="off: Q_alone learns through the mixed TD only, where M_i = 0 (the paper and "
+        "reference code); team: also an independent TD loss on the team reward where M_i > 0 (measured: "
+        "it makes the lazy action cooperative once the team succeeds); all: on every row")
     coll_td: bool = Field(
         False, description="also an independent TD loss on Q_coll(z, a) (team reward) where M_i > 0 "
         "(false: the paper, where Q_coll learns only through the mixer)")
