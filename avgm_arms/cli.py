@@ -38,6 +38,7 @@ def _number(kind: type, ok, expected: str):
 positive_int = _number(int, lambda v: v >= 1, "a positive integer")
 seed_int = _number(int, lambda v: 0 <= v <= MAX_SEED, f"an integer in [0, {MAX_SEED}]")
 positive_float = _number(float, lambda v: math.isfinite(v) and v > 0, "a positive number")
+jobs_int = _number(int, lambda v: 1 <= v <= 4096, "an integer in [1, 4096]")
 
 
 def cmd_rollout(args: argparse.Namespace) -> int:
@@ -168,7 +169,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--algos", nargs="+", default=["avgm", "qmix", "vdn", "iql", "ow_qmix", "cw_qmix", "qplex"])
     p.add_argument("--seeds", nargs="+", default=["0", "1", "2"], help="integers (default 0 1 2)")
     p.add_argument("--out", required=True, help="sweep folder: runs/ALGO__SEED/, table.md, curves.png")
-    p.add_argument("--jobs", type=positive_int, default=None,
+    p.add_argument("--jobs", type=jobs_int, default=None,
                    help="runs at a time (default: every core of the local Ray, or the cluster's CPUs)")
     p.add_argument("--address", default=None, help="an existing Ray cluster (default: start a local Ray)")
     p.add_argument("--plot-only", action="store_true", help="rebuild table and curves, train nothing")

@@ -93,6 +93,12 @@ def parse_overrides(pairs: list[str]) -> dict[str, Any]:
             value = yaml.safe_load(raw) if raw != "" else ""
         except yaml.YAMLError:
             value = raw
+        if isinstance(value, str):  # YAML 1.1 reads 1e-9 (no dot) as a string: it is a number
+            try:
+                value = float(value) if value.strip().lower() not in ("nan", "inf", "-inf", "+inf",
+                                                                       "infinity") else value
+            except ValueError:
+                pass
         node = out
         parts = key.strip().split(".")
         for part in parts[:-1]:

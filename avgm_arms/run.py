@@ -187,6 +187,10 @@ class RunDir:
     OWN = ("config.yaml", "metrics.csv", "summary.json", "checkpoint.pt", "tb", "recordings", ".lock")
 
     def __init__(self, path: Path):
+        try:
+            str(path).encode("utf-8")
+        except UnicodeEncodeError:
+            raise ConfigError(f"run directory {str(path)!r}: the path is not valid UTF-8") from None
         self.path = Path(path)
         self._lock_file = None
 
@@ -243,7 +247,11 @@ class RunDir:
         return run
 
     def lock(self) -> None:
-        """Hold ``.lock`` for the life of this process: a second writer gets a one-line error."""
+        """Hold ``.lock`` for the life of this process: a second writer gets a one-line error. The
+        files of a run must be files of its own, not links to others (a write would go there)."""
+        links = sorted(name for name in self.OWN if (self.path / name).is_symlink())
+        if links:
+            raise ConfigError(f"{self.path}/{links[0]} is a link; a run writes only files of its own")
         try:  # O_NOFOLLOW: a .lock that is a link must not truncate what it points to
             fd = os.open(self.path / ".lock", os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o644)
             f = os.fdopen(fd, "r+")
@@ -313,10 +321,10 @@ class RunDir:
                     w.writeheader()
                 w.writerow(row)
         except OSError as exc:
-            raise RunError(f"could not append to {self.metrics} ({exc.strerror or exc}); "
-                           f"--resume {self.path} continues from the last checkpoint") from None
+            raise RunError(f"could not append to {self.metrics} ({exc.strerror or exc}); --resume "
+                           f"{self.path} continues from the last checkpoint (from step 0 if there is none)") from None
 
-    def cut_metrics(self, last_step: int) -> None:
+    def cut_metrics(self, last_step: int, columns: tuple[str, ...]) -> None:
         """Keep the header and the whole rows up to ``last_step`` (the checkpoint a resume starts
         from): rows written after it, and a row torn by a kill or a full disk, go."""
         if not self.metrics.exists():
@@ -328,7 +336,11 @@ class RunDir:
         if not lines or not lines[0].endswith("\n"):
             self.metrics.unlink()  # empty or a torn header: rewritten by the next row
             return
-        width = len(next(csv.reader([lines[0]])))
+        header = next(csv.reader([lines[0]]))
+        if tuple(header) != tuple(columns):
+            raise ConfigError(f"{self.metrics} does not hold this run's metrics (another header); "
+                              "move it away to resume")
+        width = len(header)
         keep = [lines[0]]
         for line in lines[1:]:
             cells = next(csv.reader([line]), [])
@@ -412,6 +424,9 @@ def load_run(run_dir: str | Path, overrides: list[str] = ()) -> tuple[Any, Any]:
     changes = env_overrides(overrides, "RUN")
     if not changes:
         return trained_env, learner
+    if changes.get("task", cfg.env["task"]) != cfg.env["task"]:
+        raise ConfigError(f"env.task: a trained run plays its own task ({cfg.env['task']}); "
+                          "other env fields may change")
     env = env_from_config(env_config(deep_merge(cfg.env, changes)))
     check_transfer(trained_env.info, env.info, cfg)
     return env, learner

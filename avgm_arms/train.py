@@ -80,7 +80,7 @@ class Trainer:
         self.saved_step: int | None = None  # env steps of the latest checkpoint
         if resume:
             self.load_checkpoint()
-            self.run.cut_metrics(self.last_eval_step)
+            self.run.cut_metrics(self.last_eval_step, self.columns)
         self.run.write_config(cfg)
         self._writer = None
 
@@ -249,17 +249,21 @@ class Trainer:
             first = str(err).strip().splitlines()[-1].strip()
             raise ConfigError(f"--resume: {self.run.checkpoint} does not fit this run's {self.cfg.algo} "
                               f"networks: {first}") from None
-        if state["buffer"] is not None:
-            self.buffer.load_state_dict(state["buffer"])
-        self.rng.bit_generator.state = state["rng"]
-        self.act_gen.set_state(state["act_gen"])
-        torch.set_rng_state(state["torch_rng"])
-        c = state["counters"]
-        self.env_steps, self.episodes = c["env_steps"], c["episodes"]
-        self.next_eval, self.next_ckpt = c["next_eval"], c["next_ckpt"]
-        self.last_eval_step, self.wall = c["last_eval_step"], c["wall"]
-        self.n_evals = c.get("n_evals", 0)
-        self.window, self.last_eval = state["window"], state["last_eval"]
+        try:  # a checkpoint damaged inside (a foreign value in a known slot)
+            if state["buffer"] is not None:
+                self.buffer.load_state_dict(state["buffer"])
+            self.rng.bit_generator.state = state["rng"]
+            self.act_gen.set_state(state["act_gen"])
+            torch.set_rng_state(state["torch_rng"])
+            c = state["counters"]
+            self.env_steps, self.episodes = int(c["env_steps"]), int(c["episodes"])
+            self.next_eval, self.next_ckpt = int(c["next_eval"]), int(c["next_ckpt"])
+            self.last_eval_step, self.wall = int(c["last_eval_step"]), float(c["wall"])
+            self.n_evals = int(c.get("n_evals", 0))
+            self.window, self.last_eval = dict(state["window"]), dict(state["last_eval"])
+        except (KeyError, TypeError, ValueError, RuntimeError) as err:
+            raise ConfigError(f"--resume: {self.run.checkpoint} is damaged ({type(err).__name__}: "
+                              f"{str(err).strip().splitlines()[0][:80]}); delete it to restart the run") from None
         self.saved_step = self.env_steps
 
 

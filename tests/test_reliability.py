@@ -506,3 +506,51 @@ def test_env_api_misuse_names_the_argument(call, needle):
     env.reset()
     with pytest.raises(ValueError, match=needle):
         call(env)
+
+
+# -- a third probe's findings ----------------------------------------------------------------------------
+@pytest.mark.parametrize("damage", ["counters", "rng"])
+def test_a_checkpoint_damaged_inside_is_one_line(finished_run, tmp_path, capsys, damage):
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(finished_run, run)
+    state = torch.load(run / "checkpoint.pt", weights_only=False)
+    state[damage] = {"env_steps": "x"} if damage == "counters" else 5
+    torch.save(state, run / "checkpoint.pt")
+    one_line_error(capsys, cli(["train", "--resume", str(run), "env_steps=800"]), "is damaged")
+
+
+def test_resume_refuses_a_metrics_file_that_is_not_ours_and_links(finished_run, tmp_path, capsys):
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(finished_run, run)
+    (run / "metrics.csv").write_text("precious\nline2\n")
+    one_line_error(capsys, cli(["train", "--resume", str(run), "env_steps=800"]), "another header")
+    assert (run / "metrics.csv").read_text() == "precious\nline2\n"
+    victim = tmp_path / "victim.txt"
+    victim.write_text("precious")
+    (run / "metrics.csv").unlink()
+    (run / "metrics.csv").symlink_to(victim)
+    one_line_error(capsys, cli(["train", "--resume", str(run), "env_steps=800"]), "is a link")
+    assert victim.read_text() == "precious"
+
+
+def test_odd_paths_jobs_numbers_and_tasks(finished_run, tmp_path, capsys):
+    bad = os.fsdecode(bytes(tmp_path) + b"/\xe9dir")
+    one_line_error(capsys, cli(["train", MATRIX, "--out", bad]), "not valid UTF-8")
+    one_line_error(capsys, cli(["sweep", MATRIX, "--algos", "vdn", "--seeds", "0", "--jobs", "99999999999",
+                                "--out", str(tmp_path / "s")]), "--jobs")
+    one_line_error(capsys, cli(["eval", str(finished_run), "env.task=grid_lift"]), "plays its own task")
+    # 1e-9 (YAML 1.1 reads it as a string) is the number it looks like
+    assert cli(["rollout", "configs/colift_2arms.yaml", "env.penalty=3e-1", "--episodes", "1"]) == 0
+
+
+def test_the_gymnasium_face_names_a_bad_action_argument():
+    import gymnasium
+
+    env = gymnasium.make("avgm_arms/matrix-v0")
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="takes a sequence"):
+        env.step(None)

@@ -118,6 +118,9 @@ class TeamGymEnv(gymnasium.Env):
         return self._obs(obs), info
 
     def step(self, actions: Sequence[int]):
+        if not isinstance(actions, (list, tuple, np.ndarray)):
+            raise ValueError(f"step() takes a sequence of {self.n_agents} actions (one per agent, "
+                             f"{', '.join(self.agents)}); got {type(actions).__name__}")
         if len(actions) != self.n_agents:
             raise ValueError(f"expected {self.n_agents} actions (one per agent, {', '.join(self.agents)}); "
                              f"got {len(actions)}")
