@@ -176,14 +176,17 @@ def test_out_not_writable(tmp_path, capsys):
     one_line_error(capsys, cli(["train", MATRIX, "--out", str(locked / "run")]), "not writable")
 
 
-def test_out_with_the_users_own_files_is_refused_and_untouched(tmp_path, capsys):
+@pytest.mark.parametrize("files", [
+    {"metrics.csv": "my,data\n1,2\n", "notes.txt": "keep me"},  # no config.yaml
+    {"config.yaml": "algo: qmix\n", "metrics.csv": "data\n"},  # a config of the user's own, not train's
+])
+def test_out_with_the_users_own_files_is_refused_and_untouched(tmp_path, capsys, files):
     mine = tmp_path / "mine"
     mine.mkdir()
-    (mine / "metrics.csv").write_text("my,data\n1,2\n")
-    (mine / "notes.txt").write_text("keep me")
+    for name, text in files.items():
+        (mine / name).write_text(text)
     one_line_error(capsys, cli(["train", MATRIX, "--out", str(mine)]), "not an avgm-arms run")
-    assert (mine / "metrics.csv").read_text() == "my,data\n1,2\n" and (mine / "notes.txt").read_text() == "keep me"
-    assert sorted(p.name for p in mine.iterdir()) == ["metrics.csv", "notes.txt"]
+    assert {p.name: p.read_text() for p in mine.iterdir()} == files
 
 
 def test_two_trainings_cannot_share_a_directory(tmp_path, capsys):
@@ -278,19 +281,24 @@ def test_record_out_that_is_a_directory(tmp_path, capsys):
 
 
 # -- 12: a full disk ---------------------------------------------------------------------------------
-def test_a_full_disk_during_a_checkpoint_keeps_the_old_one(finished_run, tmp_path, monkeypatch, capsys):
+@pytest.mark.parametrize("error,needle", [
+    (OSError(errno.ENOSPC, "No space left on device"), "No space left"),
+    (RuntimeError("[enforce fail at inline_container.cc:672] . unexpected pos 428672 vs 428564"), "unexpected pos"),
+])
+def test_a_failed_checkpoint_write_keeps_the_old_one(finished_run, tmp_path, monkeypatch, capsys, error, needle):
+    """A full disk (OSError) or a short write inside torch.save (RuntimeError): one line, old file kept."""
     import shutil
 
     run = tmp_path / "run"
     shutil.copytree(finished_run, run)
     before = (run / "checkpoint.pt").read_bytes()
 
-    def full(obj, f, *a, **k):
+    def failing(obj, f, *a, **k):
         Path(f).write_bytes(b"half")
-        raise OSError(errno.ENOSPC, "No space left on device")
+        raise error
 
-    monkeypatch.setattr(torch, "save", full)
-    one_line_error(capsys, cli(["train", "--resume", str(run), "env_steps=800"]), "No space left", expect=1)
+    monkeypatch.setattr(torch, "save", failing)
+    one_line_error(capsys, cli(["train", "--resume", str(run), "env_steps=800"]), needle, expect=1)
     assert (run / "checkpoint.pt").read_bytes() == before and not list(run.glob(".*.tmp"))
 
 
@@ -376,22 +384,6 @@ def test_an_env_pickles_with_its_random_stream(task):
 
 
 # -- a second probe's findings ---------------------------------------------------------------------------
-def test_a_short_write_inside_torch_save_keeps_the_old_checkpoint(finished_run, tmp_path, monkeypatch, capsys):
-    import shutil
-
-    run = tmp_path / "run"
-    shutil.copytree(finished_run, run)
-    before = (run / "checkpoint.pt").read_bytes()
-
-    def short(obj, f, *a, **k):
-        Path(f).write_bytes(b"half")
-        raise RuntimeError("[enforce fail at inline_container.cc:672] . unexpected pos 428672 vs 428564")
-
-    monkeypatch.setattr(torch, "save", short)
-    one_line_error(capsys, cli(["train", "--resume", str(run), "env_steps=800"]), "unexpected pos", expect=1)
-    assert (run / "checkpoint.pt").read_bytes() == before and not list(run.glob(".*.tmp"))
-
-
 def test_a_full_disk_while_appending_metrics_is_one_line(tmp_path, monkeypatch, capsys):
     real = csv.DictWriter.writerow
 
@@ -469,25 +461,17 @@ def test_a_checkpoint_missing_parts_is_one_line(finished_run, tmp_path, capsys, 
     one_line_error(capsys, cli(["eval", str(run)]), "not an avgm-arms checkpoint")
 
 
-def test_a_folder_with_a_config_of_its_own_is_not_taken_for_a_run(tmp_path, capsys):
-    mine = tmp_path / "mine"
-    mine.mkdir()
-    (mine / "config.yaml").write_text("algo: qmix\n")
-    (mine / "metrics.csv").write_text("data\n")
-    one_line_error(capsys, cli(["train", MATRIX, "--out", str(mine)]), "not an avgm-arms run")
-    assert (mine / "config.yaml").read_text() == "algo: qmix\n" and (mine / "metrics.csv").read_text() == "data\n"
-
-
-def test_a_lock_that_is_a_link_is_not_followed(finished_run, tmp_path, capsys):
+@pytest.mark.parametrize("name", [".lock", "metrics.csv"])
+def test_a_run_file_that_is_a_link_is_not_followed(finished_run, tmp_path, capsys, name):
     import shutil
 
     run = tmp_path / "run"
     shutil.copytree(finished_run, run)
     victim = tmp_path / "victim.txt"
     victim.write_text("precious")
-    (run / ".lock").unlink()
-    (run / ".lock").symlink_to(victim)
-    one_line_error(capsys, cli(["train", "--resume", str(run), "env_steps=800"]), ".lock")
+    (run / name).unlink()
+    (run / name).symlink_to(victim)
+    one_line_error(capsys, cli(["train", "--resume", str(run), "env_steps=800"]), f"{name} is a link")
     assert victim.read_text() == "precious"
 
 
@@ -521,7 +505,7 @@ def test_a_checkpoint_damaged_inside_is_one_line(finished_run, tmp_path, capsys,
     one_line_error(capsys, cli(["train", "--resume", str(run), "env_steps=800"]), "is damaged")
 
 
-def test_resume_refuses_a_metrics_file_that_is_not_ours_and_links(finished_run, tmp_path, capsys):
+def test_resume_refuses_a_metrics_file_that_is_not_ours(finished_run, tmp_path, capsys):
     import shutil
 
     run = tmp_path / "run"
@@ -529,12 +513,6 @@ def test_resume_refuses_a_metrics_file_that_is_not_ours_and_links(finished_run, 
     (run / "metrics.csv").write_text("precious\nline2\n")
     one_line_error(capsys, cli(["train", "--resume", str(run), "env_steps=800"]), "another header")
     assert (run / "metrics.csv").read_text() == "precious\nline2\n"
-    victim = tmp_path / "victim.txt"
-    victim.write_text("precious")
-    (run / "metrics.csv").unlink()
-    (run / "metrics.csv").symlink_to(victim)
-    one_line_error(capsys, cli(["train", "--resume", str(run), "env_steps=800"]), "is a link")
-    assert victim.read_text() == "precious"
 
 
 def test_odd_paths_jobs_numbers_and_tasks(finished_run, tmp_path, capsys):
