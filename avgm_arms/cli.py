@@ -42,16 +42,11 @@ jobs_int = _number(int, lambda v: 1 <= v <= 4096, "an integer in [1, 4096]")
 
 
 def cmd_rollout(args: argparse.Namespace) -> int:
-    from avgm_arms.config import parse_overrides
+    from avgm_arms.config import env_overrides
     from avgm_arms.envs import make_env
     from avgm_arms.rollout import make_policy, run_episodes
 
-    overrides = parse_overrides(args.overrides)
-    other = sorted(set(overrides) - {"env"})
-    if other:
-        raise ConfigError(f"rollout: only env.<field>=value overrides apply (a rollout trains nothing); "
-                          f"got '{other[0]}'")
-    env = make_env(args.config, **overrides.get("env", {}))
+    env = make_env(args.config, **env_overrides(args.overrides, "rollout"))
     act = make_policy(env, args.policy, seed=args.seed)
     for ep in run_episodes(env, act, args.episodes, seed=args.seed):
         print(json.dumps(ep), flush=True)

@@ -109,6 +109,15 @@ def parse_overrides(pairs: list[str]) -> dict[str, Any]:
     return out
 
 
+def env_overrides(overrides: list[str], command: str) -> dict[str, Any]:
+    """The ``env.<field>=value`` arguments of rollout, eval and record; any other key is a one-line error."""
+    parsed = parse_overrides(list(overrides))
+    other = sorted(set(parsed) - {"env"})
+    if other:
+        raise ConfigError(f"{command}: only env.<field>=value overrides apply to this command; got '{other[0]}'")
+    return parsed.get("env", {})
+
+
 def deep_merge(base: dict[str, Any], update: dict[str, Any]) -> dict[str, Any]:
     """Return ``base`` with ``update`` merged in recursively (neither input is modified)."""
     out = dict(base)

@@ -124,8 +124,7 @@ class LearnerPolicy:
         self.hidden = None
 
     def reset(self, n_envs: int) -> None:
-        self.n_envs = n_envs
-        self.hidden = None
+        self.hidden = None  # sized for the envs at the first act
 
     def act(self, obs: np.ndarray, infos: list[dict]) -> tuple[np.ndarray, dict]:
         import torch

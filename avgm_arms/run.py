@@ -36,7 +36,7 @@ import yaml
 from pydantic import Field, PrivateAttr
 
 from avgm_arms.config import (ConfigError, ModelSection, RunError, StrictModel, TrainSection, deep_merge,
-                              load_yaml, parse_overrides, validate)
+                              env_overrides, load_yaml, parse_overrides, validate)
 from avgm_arms.envs import env_config, env_from_config
 from avgm_arms.learners import ALGOS, AVGMConfig, QPLEXConfig, WQMIXConfig, learner_class
 
@@ -393,15 +393,6 @@ def check_resume_compatible(saved: RunConfig, new: RunConfig) -> None:
             raise ConfigError(f"--resume: env.{fields} changes the task's {changed[0]} ({before[changed[0]]!r} "
                               f"-> {after[changed[0]]!r}); the checkpoint's networks and replay buffer "
                               "depend on it")
-
-
-def env_overrides(overrides: list[str], command: str) -> dict[str, Any]:
-    """``env.<field>=value`` arguments of eval / record (a trained policy on another env)."""
-    parsed = parse_overrides(list(overrides))
-    other = sorted(set(parsed) - {"env"})
-    if other:
-        raise ConfigError(f"{command}: only env.<field>=value overrides apply to a trained run; got '{other[0]}'")
-    return parsed.get("env", {})
 
 
 def load_run(run_dir: str | Path, overrides: list[str] = ()) -> tuple[Any, Any]:
