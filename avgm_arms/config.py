@@ -155,6 +155,8 @@ class TrainSection(StrictModel):
     save_buffer: bool = Field(True, description="checkpoints hold the replay buffer (exact resume)")
     record_every: int = Field(0, ge=0, description="record an evaluation episode every k evaluations (0: off)")
     progress: bool = Field(True, description="show a progress bar")
+    physics_threads: int = Field(0, ge=0, description="threads that step the n_envs co-lift simulations "
+                                 "together (0: every core this process may use); results do not depend on it")
     torch_threads: int = Field(1, ge=0, description="torch CPU threads (0: torch's default); "
                                "these small networks run fastest on one")
 

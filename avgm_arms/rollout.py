@@ -20,6 +20,7 @@ from typing import Protocol
 import numpy as np
 
 from avgm_arms.config import ConfigError
+from avgm_arms.envs.base import step_many
 
 
 @dataclass
@@ -66,9 +67,12 @@ class Policy(Protocol):
 POLICIES = ("scripted", "random")
 
 
-def play(envs: list, policy: Policy, seeds: list[int], on_reset=None, on_step=None) -> list[EpisodeStats]:
+def play(envs: list, policy: Policy, seeds: list[int], on_reset=None, on_step=None,
+         threads: int = 0) -> list[EpisodeStats]:
     """One episode in each env (env e reset with ``seeds[e]``), in lockstep: one ``policy.act`` per
-    step for every env (a finished env's actions are drawn and ignored). Returns the episodes' stats.
+    step for every env (a finished env's actions are drawn and ignored), the envs stepped together
+    (:func:`~avgm_arms.envs.base.step_many`: co-lift's physics on ``threads`` threads, 0 the calling
+    one; the results do not depend on it). Returns the episodes' stats.
 
     ``on_reset(e, obs, infos)`` and ``on_step(e, actions, obs, rewards, terminated, truncated, infos,
     extras)`` (PettingZoo dicts, ``obs`` the next observations; ``extras`` env e's slice) let the trainer fill its replay arrays and
@@ -90,9 +94,10 @@ def play(envs: list, policy: Policy, seeds: list[int], on_reset=None, on_step=No
     active = np.ones(len(envs), bool)
     while active.any():
         actions, extras = policy.act(obs, infos)
-        for e in np.flatnonzero(active):
-            act = {a: int(actions[e, i]) for i, a in enumerate(agents)}
-            o, rew, term, trunc, inf = envs[e].step(act)
+        running = np.flatnonzero(active)
+        acts = [{a: int(actions[e, i]) for i, a in enumerate(agents)} for e in running]
+        results = step_many([envs[e] for e in running], acts, threads)
+        for e, act, (o, rew, term, trunc, inf) in zip(running, acts, results):
             obs[e] = np.stack([o[a] for a in agents])
             infos[e] = inf
             stats[e].add(rew, inf)

@@ -10,14 +10,16 @@ import numpy as np
 import torch
 
 from avgm_arms.buffer import empty_episodes
+from avgm_arms.envs.base import physics_threads as physics_threads_for
 from avgm_arms.rollout import LearnerPolicy, play
 
 
 class Runner:
     """Owns ``n_envs`` environments of one task; ``run`` plays one episode in each."""
 
-    def __init__(self, make_env: Callable[[], object], n_envs: int):
+    def __init__(self, make_env: Callable[[], object], n_envs: int, physics_threads: int = 1):
         self.envs = [make_env() for _ in range(n_envs)]
+        self.threads = physics_threads_for(physics_threads, n_envs)
         self.info = self.envs[0].info
         self.agents = list(self.envs[0].possible_agents)
 
@@ -46,7 +48,7 @@ class Runner:
             steps[e] += 1
 
         stats = play(self.envs, LearnerPolicy(learner, epsilon, generator), seeds,
-                     on_reset=lambda e, obs, infos: store(e, 0, obs, infos), on_step=on_step)
+                     on_reset=lambda e, obs, infos: store(e, 0, obs, infos), on_step=on_step, threads=self.threads)
         return data, stats
 
 

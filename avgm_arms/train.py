@@ -63,7 +63,7 @@ class Trainer:
             torch.set_num_threads(t.torch_threads)
         torch.manual_seed(cfg.seed)
         env_cfg = cfg.env_model
-        self.runner = Runner(lambda: env_from_config(env_cfg), t.n_envs)
+        self.runner = Runner(lambda: env_from_config(env_cfg), t.n_envs, t.physics_threads)
         self.info = self.runner.info
         self.learner = learner_class(cfg.algo)(self.info, cfg)
         self.buffer = ReplayBuffer(self.info, t.buffer_size)
@@ -297,7 +297,7 @@ def evaluate_dir(run_dir: str | Path, episodes: int | None = None, overrides: li
     env, learner = load_run(run_dir, overrides)
     cfg = learner.cfg
     env_cfg = env.cfg
-    runner = Runner(lambda: env_from_config(env_cfg), cfg.train.n_envs)
+    runner = Runner(lambda: env_from_config(env_cfg), cfg.train.n_envs, cfg.train.physics_threads)
     result = evaluate(learner, runner, cfg.seed, episodes or cfg.train.eval_episodes)
     return {"run_dir": str(run_dir), "algo": cfg.algo, "seed": cfg.seed, "n_agents": env.info.n_agents,
             **({"env": dict(sorted(env_cfg.model_dump().items()))} if overrides else {}), **result}

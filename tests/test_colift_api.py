@@ -118,3 +118,32 @@ def test_observations_do_not_alias_the_simulator():
     env.step({"arm_0": REACH, "arm_1": IDLE})
     np.testing.assert_array_equal(obs["arm_0"], before)
     assert GRASP_LIFT == env.action_names.index("grasp_lift")
+
+
+@pytest.mark.parametrize("threads", [0, 2, 3])
+def test_stepping_envs_together_matches_stepping_them_one_by_one(threads):
+    """step_many runs every env's substeps in one rollout call on threads; states, rewards, infos
+    and the controls each env keeps (suction) must be those of env.step, bit for bit."""
+    from avgm_arms.envs.base import step_many
+
+    def episode(together: bool):
+        envs = [make_env("colift", n_arms=3, min_lifters=2, substeps=80, max_steps=8) for _ in range(3)]
+        for i, env in enumerate(envs):
+            env.reset(seed=i)
+        rng = np.random.default_rng(7)
+        out = []
+        for _ in range(8):
+            acts = [{a: int(rng.integers(env.info.n_actions)) for a in env.possible_agents} for env in envs]
+            res = step_many(envs, acts, threads) if together else [e.step(a) for e, a in zip(envs, acts)]
+            out.append([(np.stack(list(o.values())), list(r.values()), [i["energy"] for i in inf.values()],
+                         env.physics.suction, env.state()) for env, (o, r, _, _, inf) in zip(envs, res)])
+            if not all(env.agents for env in envs):
+                break
+        return out
+
+    a, b = episode(False), episode(True)
+    assert len(a) == len(b)
+    for step_a, step_b in zip(a, b):
+        for env_a, env_b in zip(step_a, step_b):
+            for x, y in zip(env_a, env_b):
+                np.testing.assert_array_equal(np.asarray(x), np.asarray(y))

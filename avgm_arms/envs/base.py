@@ -14,6 +14,7 @@ class validates actions, fills the PettingZoo dicts and checks that nothing non-
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 
 import gymnasium
@@ -85,7 +86,11 @@ class TeamEnv(ParallelEnv):
 
     def step(self, actions: dict):
         self._check_running()
-        obs, rewards, terminated, truncated, infos = self.step_arrays(self.action_array(actions))
+        return self._step_dicts(self.step_arrays(self.action_array(actions)))
+
+    def _step_dicts(self, result: tuple):
+        """step_arrays' result as PettingZoo's five dicts."""
+        obs, rewards, terminated, truncated, infos = result
         names = self.possible_agents
         return (
             self._dicts(obs),
@@ -116,12 +121,22 @@ class TeamEnv(ParallelEnv):
         """One step from validated int actions (N,): obs (N, obs_dim), rewards (N,), terminated,
         truncated, infos (the task's dict: arrays with a leading N axis and team scalars)."""
         self._check_running()
-        obs, rewards, terminated, truncated, infos = self._step(actions)
+        return self._checked(self._step(actions))
+
+    def _checked(self, result: tuple):
+        """A task's step result, checked finite, with the episode closed where it ended."""
+        obs, rewards, terminated, truncated, infos = result
         if not np.all(np.isfinite(obs)):
             raise PhysicsError("non-finite observation; the simulation is unstable")
         if terminated or truncated:
             self.agents = []
         return obs, rewards, bool(terminated), bool(truncated), infos
+
+    @classmethod
+    def _step_many(cls, envs: list, actions: list[np.ndarray], threads: int) -> list[tuple]:
+        """``_step`` of several envs of this task; a task whose physics runs several envs in one
+        call (co-lift) overrides it."""
+        return [env._step(a) for env, a in zip(envs, actions)]
 
     def state(self) -> np.ndarray:
         """The global state (``state_space``) for a centralised critic; defined from the first reset()."""
@@ -189,6 +204,26 @@ class TeamEnv(ParallelEnv):
     def _state(self) -> np.ndarray:
         """The task's global state (state_dim,)."""
         raise NotImplementedError
+
+
+def physics_threads(requested: int, n_envs: int) -> int:
+    """Threads for stepping ``n_envs`` simulations: ``requested``, or every core this process may
+    use where it is 0; never more than the envs. 0 back means the calling thread alone."""
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    n = min(requested or cores, n_envs)
+    return 0 if n <= 1 else n
+
+
+def step_many(envs: list[TeamEnv], actions: list[dict], threads: int = 1) -> list[tuple]:
+    """``env.step(a)`` for every (env, a) pair of envs of one task, as PettingZoo's five dicts
+    each; co-lift runs every env's substeps in one MuJoCo call on ``threads`` threads (0: the
+    calling thread), with the same results as stepping them one by one."""
+    arrays = []
+    for env, a in zip(envs, actions):
+        env._check_running()
+        arrays.append(env.action_array(a))
+    results = type(envs[0])._step_many(envs, arrays, threads)
+    return [env._step_dicts(env._checked(r)) for env, r in zip(envs, results)]
 
 
 def _unpickle(cls, cfg, rng):

@@ -17,7 +17,7 @@ import pydantic
 from avgm_arms.config import StrictModel
 from avgm_arms.envs.base import EnvInfo, TeamEnv
 from avgm_arms.envs.colift import controllers as ctl
-from avgm_arms.envs.colift.physics import ColiftPhysics
+from avgm_arms.envs.colift.physics import ColiftPhysics, simulate_many
 from avgm_arms.envs.colift.scene import beam_bunched_tilt, beam_lean_lift, beam_length, default_view_radius
 
 AT_HANDLE = 0.015  # a pad within this distance of its handle's top centre is "on the handle"
@@ -142,16 +142,29 @@ class Env(TeamEnv):
         return self._observe_with_infos(zeros, False, np.zeros(n, bool))
 
     def _step(self, actions):
+        return self._complete_step(actions, self.physics.simulate(self._controls(actions)))
+
+    def _controls(self, actions: np.ndarray) -> np.ndarray:
+        """(substeps, nu) actuator commands of one macro-step: the controllers' waypoints for ``actions``."""
         cfg, ph = self.cfg, self.physics
         q, handles = ph.joint_pos, ph.handle_pos
         on_handle = ctl.inverse_kinematics(handles, ph.base_pos, self._heading,
                                            ph.spec.gripper_offset, ph.spec.turret_height)
         lift_to = on_handle[:, 1] - (handles[:, 2] - ph.rest_handle_z) + cfg.target_height
         mid, end, grip = ctl.macro_targets(actions, q, on_handle, ph.suction, lift_to)
-        control = ctl.control_array(q, mid, end, grip, actions == ctl.GRASP_LIFT, cfg.substeps, ph.act_ids, ph.suction_ids,
-                                    self._ctrl_low, self._ctrl_high, ph.model.nu)
-        sensors = ph.simulate(control)
+        return ctl.control_array(q, mid, end, grip, actions == ctl.GRASP_LIFT, cfg.substeps, ph.act_ids,
+                                 ph.suction_ids, self._ctrl_low, self._ctrl_high, ph.model.nu)
 
+    @classmethod
+    def _step_many(cls, envs: list, actions: list[np.ndarray], threads: int) -> list[tuple]:
+        """One macro-step of several co-lift envs: their substeps in one rollout call on ``threads``."""
+        controls = np.stack([env._controls(a) for env, a in zip(envs, actions)])
+        sensors = simulate_many([env.physics for env in envs], controls, threads)
+        return [env._complete_step(a, s) for env, a, s in zip(envs, actions, sensors)]
+
+    def _complete_step(self, actions: np.ndarray, sensors: np.ndarray):
+        """Reward, success and observations of a macro-step from its (substeps, nsensordata) sensors."""
+        cfg, ph = self.cfg, self.physics
         lift, tilt = ph.lift_and_tilt(sensors)
         hit = np.flatnonzero((lift >= cfg.target_height) & (tilt <= self._max_tilt))
         success = hit.size > 0

@@ -2,7 +2,10 @@
 
 One macro-step is one call to :func:`mujoco.rollout` (C, no Python per substep). It returns the
 per-substep sensor data (actuator forces, payload pose) from which the task computes energy and
-success. Nothing here writes the payload's pose after :meth:`ColiftPhysics.reset`.
+success. :func:`simulate_many` runs the macro-steps of several environments in one such call, spread
+over threads: each rollout starts from its own state with a zero solver warm start, so the results
+do not depend on the thread count or on which thread ran which environment. Nothing here writes
+the payload's pose after :meth:`ColiftPhysics.reset`.
 """
 
 from __future__ import annotations
@@ -50,7 +53,6 @@ class ColiftPhysics:
         self.payload_quat_sensor = sens("payload_quat")
         self.state = np.empty(mujoco.mj_stateSize(m, STATE))
         self.rest_height = 0.0
-        self._runner = rollout.Rollout(nthread=0)
 
     # -- reset and stepping ----------------------------------------------------------------------
     def reset(self, arm_yaw: np.ndarray, arm_lift: np.ndarray, payload_xy: np.ndarray, payload_yaw: float,
@@ -77,17 +79,18 @@ class ColiftPhysics:
 
         Returns (substeps, nsensordata): the sensors after every substep. ``data`` holds the final state.
         """
+        return simulate_many([self], control[None], threads=0)[0]
+
+    def _begin(self) -> np.ndarray:
+        mujoco.mj_getState(self.model, self.data, self.state, STATE)
+        return self.state
+
+    def _end(self, states: np.ndarray, control: np.ndarray) -> None:
         m, d = self.model, self.data
-        mujoco.mj_getState(m, d, self.state, STATE)
-        for w in _UNSTABLE:
-            d.warning[w].number = 0
-        states, sensors = self._runner.rollout(m, d, self.state, control[None], skip_checks=False)
-        mujoco.mj_setState(m, d, states[0, -1], STATE)
+        mujoco.mj_setState(m, d, states[-1], STATE)
+        d.ctrl[:] = control[-1]  # not part of the state; the rollout may have run on another data
         mujoco.mj_forward(m, d)
-        if any(d.warning[w].number for w in _UNSTABLE) or not np.all(np.isfinite(states[0, -1])):
-            raise PhysicsError("MuJoCo reported an unstable simulation (bad qacc/qpos/qvel)")
-        self._last_states = states[0]
-        return sensors[0]
+        self._last_states = states
 
     @property
     def last_states(self) -> np.ndarray:
@@ -165,3 +168,29 @@ class ColiftPhysics:
         """(S, N) sum over each arm's joint actuators of (force / force limit)^2, per substep."""
         forces = sensors[:, self.force_sensors]  # (S, N, 3)
         return np.sum((forces / self.spec.force_limits) ** 2, axis=-1)
+
+
+_POOLS: dict[int, rollout.Rollout] = {}
+
+
+def simulate_many(physics: list[ColiftPhysics], controls: np.ndarray, threads: int) -> list[np.ndarray]:
+    """One macro-step of every simulation in ``physics`` (models of one size signature), with
+    controls (E, substeps, nu), in one :func:`mujoco.rollout` call on ``threads`` threads (0: the
+    calling thread). Returns each one's (substeps, nsensordata) sensors; each ``data`` holds its
+    final state. Raises :class:`PhysicsError` if any became unstable."""
+    threads = min(threads, len(physics))  # the envs still running may be fewer
+    threads = 0 if threads <= 1 else threads
+    pool = _POOLS.get(threads)
+    if pool is None:
+        pool = _POOLS[threads] = rollout.Rollout(nthread=threads)
+    scratch = [p.data for p in physics[: max(threads, 1)]]  # rollout sets every state it starts from
+    for d in scratch:
+        for w in _UNSTABLE:
+            d.warning[w].number = 0
+    initial = np.stack([p._begin() for p in physics])
+    states, sensors = pool.rollout([p.model for p in physics], scratch, initial, controls, skip_checks=False)
+    if any(d.warning[w].number for d in scratch for w in _UNSTABLE) or not np.all(np.isfinite(states[:, -1])):
+        raise PhysicsError("MuJoCo reported an unstable simulation (bad qacc/qpos/qvel)")
+    for p, st, control in zip(physics, states, controls):
+        p._end(st, control)
+    return list(sensors)
