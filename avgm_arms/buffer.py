@@ -40,6 +40,13 @@ class EpisodeBatch:
     mask: torch.Tensor
     success: torch.Tensor | None = None
 
+    def to(self, device: torch.device) -> EpisodeBatch:
+        """The same batch on ``device`` (itself where it is there already)."""
+        if self.obs.device == device:
+            return self
+        return EpisodeBatch(**{f.name: None if getattr(self, f.name) is None else getattr(self, f.name).to(device)
+                               for f in fields(self)})
+
 
 def field_specs(info: EnvInfo) -> dict[str, tuple[np.dtype, tuple[int, ...], int]]:
     """name -> (dtype, per-step shape, extra time entries) for one episode of ``info``'s env."""

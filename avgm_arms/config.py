@@ -157,6 +157,10 @@ class TrainSection(StrictModel):
     progress: bool = Field(True, description="show a progress bar")
     physics_threads: int = Field(0, ge=0, description="threads that step the n_envs co-lift simulations "
                                  "together (0: every core this process may use); results do not depend on it")
+    device: Literal["cpu", "cuda", "auto"] = Field(
+        "cpu", description="where the learner's networks and updates run: cpu, cuda, or auto (cuda where torch "
+        "sees a GPU); acting and exploration draws stay on the CPU generators, so a seed gives the same run up to "
+        "floating-point noise")
     torch_threads: int = Field(1, ge=0, description="torch CPU threads (0: torch's default); "
                                "these small networks run fastest on one")
 

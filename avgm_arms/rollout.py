@@ -145,7 +145,7 @@ class LearnerPolicy:
                 sight = {k: torch.from_numpy(np.stack([np.stack([np.asarray(inf[a][k]) for a in agents])
                                                        for inf in infos])) for k in ("visible", "relative")}
             with torch.no_grad():
-                extras = {k: v.numpy() for k, v in self.learner.explain(x, self.hidden, **sight).items()}
+                extras = {k: v.cpu().numpy() for k, v in self.learner.explain(x, self.hidden, **sight).items()}
         actions, self.hidden = self.learner.act(x, self.hidden, self.epsilon, self.generator)
         return actions.numpy(), extras
 

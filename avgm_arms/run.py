@@ -39,6 +39,7 @@ from avgm_arms.config import (ConfigError, ModelSection, RunError, StrictModel, 
                               env_overrides, load_yaml, parse_overrides, validate)
 from avgm_arms.envs import env_config, env_from_config
 from avgm_arms.learners import ALGOS, AVGMConfig, QPLEXConfig, WQMIXConfig, learner_class
+from avgm_arms.learners.base import resolve_device
 
 CHECKPOINT_FORMAT = "avgm-arms checkpoint 1"
 #: what every checkpoint holds (RunDir.save_checkpoint; older ones lack only "format")
@@ -100,7 +101,7 @@ def _git(*args: str) -> str | None:
     return out.stdout.strip() if out.returncode == 0 else None
 
 
-def provenance() -> dict[str, Any]:
+def provenance(device: str = "cpu") -> dict[str, Any]:
     """Commit (and whether the tree had uncommitted changes), package versions, machine."""
     versions = {}
     for name in PACKAGES:
@@ -115,7 +116,7 @@ def provenance() -> dict[str, Any]:
         "python": platform.python_version(),
         "versions": versions,
         "cpu_count": os.cpu_count(),
-        "device": "cpu",
+        "device": device,
         "torch_threads": torch.get_num_threads(),
         "platform": platform.platform(),
         "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
@@ -303,11 +304,13 @@ class RunDir:
 
     def write_config(self, cfg: RunConfig) -> None:
         data = cfg.model_dump()
-        data["provenance"] = provenance()
+        device = resolve_device(cfg.train.device)
+        self.device = torch.cuda.get_device_name(device) if device.type == "cuda" else "cpu"
+        data["provenance"] = provenance(self.device)
         atomic_write_text(yaml.safe_dump(data, sort_keys=False), self.config_path)
 
     def write_summary(self, summary: dict[str, Any]) -> None:
-        text = json.dumps({**summary, "provenance": provenance()}, indent=2, allow_nan=False)
+        text = json.dumps({**summary, "provenance": provenance(getattr(self, "device", "cpu"))}, indent=2, allow_nan=False)
         atomic_write_text(text + "\n", self.path / "summary.json")
 
     def append_metrics(self, row: dict[str, Any], columns: tuple[str, ...]) -> None:

@@ -105,6 +105,7 @@ def test_run_directory_and_eval(tmp_path, capsys):
     ("avgm.credit=lucky", "avgm.credit"),
     ("env.n_agnets=3", "unknown config key 'env.n_agnets'"),
     ("env_steps=many", "env_steps"),
+    ("train.device=tpu", "train.device"),
 ])
 def test_bad_config_is_one_clear_line(tmp_path, capsys, override, needle):
     assert main(["train", MATRIX, override, "--out", str(tmp_path / "x")]) == 2
@@ -188,3 +189,57 @@ def test_colift_training_is_the_same_whatever_the_physics_thread_count(tmp_path)
             for t in (1, 2, 3)}
     assert rows(tmp_path / "t1") == rows(tmp_path / "t2") == rows(tmp_path / "t3")
     assert without_wall(runs[1]) == without_wall(runs[2]) == without_wall(runs[3])
+
+
+def test_device_cuda_without_a_gpu_is_one_line(tmp_path, capsys):
+    import torch
+
+    if torch.cuda.is_available():
+        pytest.skip("this machine has a GPU")
+    assert main(["train", MATRIX, "train.device=cuda", "--out", str(tmp_path / "r")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "train.device" in err[0] and "no GPU" in err[0]
+
+
+def test_device_auto_is_the_cpu_run_here(tmp_path):
+    import torch
+
+    if torch.cuda.is_available():
+        pytest.skip("auto is the GPU on this machine")
+    args = QUIET + ["algo=avgm", "env_steps=600"]
+    cpu = train(MATRIX, args + ["train.device=cpu"], out=tmp_path / "cpu")
+    auto = train(MATRIX, args + ["train.device=auto"], out=tmp_path / "auto")
+    assert rows(tmp_path / "cpu") == rows(tmp_path / "auto") and without_wall(cpu) == without_wall(auto)
+
+
+@pytest.mark.parametrize("algo", ["avgm", "qmix", "ow_qmix", "qplex"])
+def test_a_gpu_update_matches_the_cpu_update(algo):
+    """The same learner state and batch give the same losses and parameters on a GPU as on the CPU,
+    up to floating-point noise. Runs only where torch sees a GPU."""
+    import numpy as np
+    import torch
+
+    from avgm_arms.buffer import ReplayBuffer
+    from avgm_arms.envs import env_from_config
+    from avgm_arms.learners import learner_class
+    from avgm_arms.runner import Runner
+
+    if not torch.cuda.is_available():
+        pytest.skip("no GPU")
+    cfg_cpu = load_config(MATRIX, [f"algo={algo}"])
+    cfg_gpu = load_config(MATRIX, [f"algo={algo}", "train.device=cuda"])
+    runner = Runner(lambda: env_from_config(cfg_cpu.env_model), 4)
+    cpu = learner_class(algo)(runner.info, cfg_cpu)
+    gpu = learner_class(algo)(runner.info, cfg_gpu)
+    gpu.load_state_dict(cpu.state_dict())
+    buffer = ReplayBuffer(runner.info, 8)
+    buffer.add(runner.run(cpu, 1.0, [0, 1, 2, 3], torch.Generator().manual_seed(0))[0])
+    batch = buffer.sample(4, np.random.default_rng(0))
+    for _ in range(3):
+        a, b = cpu.update(batch), gpu.update(batch)
+        for k in a:
+            assert b[k] == pytest.approx(a[k], rel=1e-4, abs=1e-5), k
+    for (name, p), q in zip(cpu.nets.named_parameters(), gpu.nets.parameters()):
+        torch.testing.assert_close(q.cpu(), p, rtol=1e-4, atol=1e-5, msg=name)
+    obs = torch.from_numpy(batch.obs[:, 0].numpy())
+    assert torch.equal(cpu.act(obs, None, 0.0, None)[0], gpu.act(obs, None, 0.0, None)[0])

@@ -135,8 +135,8 @@ class AVGMLearner(Learner):
             self.nets["team_reward_model"] = RewardModel(self.in_dim, self.z, self.n_actions, self.mcfg.hidden)
             encoder_nets.append("team_reward_model")
         self.add_optimiser("encoder", *encoder_nets)
-        self.coop = torch.tensor(self.info.cooperative_actions)
-        self.z_usage = torch.zeros(self.z)  # EMA of how often each category is emitted
+        self.coop = torch.tensor(self.info.cooperative_actions, device=self.device)
+        self.z_usage = torch.zeros(self.z, device=self.device)  # EMA of how often each category is emitted
         self.usage_steps = 0  # for the EMA's bias correction
 
     # -- pieces -----------------------------------------------------------------------------------
@@ -192,7 +192,7 @@ class AVGMLearner(Learner):
     def allowed(self) -> torch.Tensor:
         """(Z,) bool: the categories the encoder has recently emitted (all before the first update)."""
         if self.usage_steps == 0:
-            return torch.ones(self.z, dtype=torch.bool)
+            return torch.ones(self.z, dtype=torch.bool, device=self.device)
         usage = self.z_usage / (1 - self.cfg.avgm.z_usage_decay ** self.usage_steps)
         ok = usage > self.cfg.avgm.z_min_usage
         return ok if ok.any() else torch.ones_like(ok)
@@ -220,13 +220,14 @@ class AVGMLearner(Learner):
         random generator (``half_visible`` is taken as ``visible``).
         """
         c = self.cfg.avgm
+        obs = obs.to(self.device)
         x = self.agent_inputs(obs).unsqueeze(1)  # (E, 1, N, I)
         feat, _ = self.nets["critic"].features(x)
         lazy = self.nets["critic"].out(feat).argmax(-1)
         if visible is None or relative is None or c.z_search == "usage":
             phi, z_star = greedy_marginal(self.nets["coll_head"].all(feat), lazy, self.allowed(), by=c.z_star)
         else:
-            vis, rel = visible.unsqueeze(1), relative.unsqueeze(1)
+            vis, rel = visible.to(self.device).unsqueeze(1), relative.to(self.device).unsqueeze(1)
             mode = "all" if c.neighbours == "all" else "visible"
             idx, valid, _ = select_neighbours(vis, rel, c.max_neighbours, mode)
             phi, z_star = self.search(feat, lazy, self.attend(x, idx, valid, rel), idx)
@@ -336,7 +337,7 @@ class AVGMLearner(Learner):
     def track_usage(self, z_idx, team, mask) -> None:
         """EMA of the categories emitted for agents with a team on real steps."""
         w = (team * mask.unsqueeze(-1)).flatten()
-        counts = torch.zeros(self.z).index_add_(0, z_idx.flatten(), w.float())
+        counts = torch.zeros(self.z, device=z_idx.device).index_add_(0, z_idx.flatten(), w.float())
         freq = counts / counts.sum().clamp_min(1.0)
         d = self.cfg.avgm.z_usage_decay
         self.z_usage = d * self.z_usage + (1 - d) * freq
@@ -346,5 +347,5 @@ class AVGMLearner(Learner):
         return {"z_usage": self.z_usage.clone(), "usage_steps": self.usage_steps}
 
     def load_extra_state(self, state):
-        self.z_usage = state["z_usage"].clone()
+        self.z_usage = state["z_usage"].to(self.device).clone()
         self.usage_steps = state["usage_steps"]

@@ -18,9 +18,19 @@ import torch
 from torch import nn
 
 from avgm_arms.buffer import EpisodeBatch
-from avgm_arms.config import ModelSection, TrainSection
+from avgm_arms.config import ConfigError, ModelSection, TrainSection
 from avgm_arms.envs.base import EnvInfo
 from avgm_arms.modules import AgentNet
+
+
+def resolve_device(name: str) -> torch.device:
+    """``train.device`` as a torch device: cpu, cuda, or auto (cuda where torch sees a GPU)."""
+    if name == "auto":
+        name = "cuda" if torch.cuda.is_available() else "cpu"
+    if name == "cuda" and not torch.cuda.is_available():
+        raise ConfigError("train.device: 'cuda', but torch sees no GPU here (torch.cuda.is_available() is False); "
+                          "valid: cpu, cuda, auto")
+    return torch.device(name)
 
 
 class LearnerConfig(Protocol):
@@ -50,9 +60,11 @@ class Learner:
         self.optimisers: dict[str, torch.optim.Optimizer] = {}
         self.params: dict[str, list[nn.Parameter]] = {}
         self.updates = 0
-        self.generator = torch.Generator().manual_seed(cfg.seed + 7919)  # learner-side sampling
+        self.generator = torch.Generator().manual_seed(cfg.seed + 7919)  # learner-side sampling, on the CPU
+        self.device = resolve_device(self.tcfg.device)
         self.actor: AgentNet
         self.build()
+        self.nets.to(self.device)  # in place: the optimisers keep their parameters
 
     # -- to implement -----------------------------------------------------------------------------
     def build(self) -> None:
@@ -88,24 +100,24 @@ class Learner:
         """obs (..., N, O) -> inputs (..., N, I): the observation, plus a one-hot agent id if configured."""
         if not self.mcfg.agent_id:
             return obs
-        eye = torch.eye(self.n, dtype=obs.dtype).expand(*obs.shape[:-2], self.n, self.n)
+        eye = torch.eye(self.n, dtype=obs.dtype, device=obs.device).expand(*obs.shape[:-2], self.n, self.n)
         return torch.cat([obs, eye], -1)
 
     def init_hidden(self, batch: int, n_agents: int | None = None) -> torch.Tensor | None:
         """Recurrent state (E, N, H) for ``batch`` environments of ``n_agents`` (default: the trained
         count; acting takes any count, as the agents share one network), or None for feed-forward agents."""
-        return torch.zeros(batch, n_agents or self.n, self.mcfg.hidden) if self.mcfg.rnn else None
+        return torch.zeros(batch, n_agents or self.n, self.mcfg.hidden, device=self.device) if self.mcfg.rnn else None
 
     @torch.no_grad()
     def act(self, obs: torch.Tensor, hidden: torch.Tensor | None, epsilon: float,
             generator: torch.Generator):
-        """obs (E, N, O) for E environments -> actions (E, N) long, next hidden.
+        """obs (E, N, O) for E environments -> actions (E, N) long on the CPU, next hidden.
 
         One batched forward pass of ``self.actor`` for every agent of every environment;
-        epsilon-greedy with ``generator`` (greedy when epsilon == 0).
+        epsilon-greedy with ``generator`` (a CPU generator; greedy when epsilon == 0).
         """
-        q, hidden = self.actor(self.agent_inputs(obs).unsqueeze(1), hidden)
-        actions = q[:, 0].argmax(-1)
+        q, hidden = self.actor(self.agent_inputs(obs.to(self.device)).unsqueeze(1), hidden)
+        actions = q[:, 0].argmax(-1).cpu()
         if epsilon > 0:
             explore = torch.rand(actions.shape, generator=generator) < epsilon
             random = torch.randint(self.n_actions, actions.shape, generator=generator)
@@ -116,12 +128,12 @@ class Learner:
     def explain(self, obs: torch.Tensor, hidden: torch.Tensor | None, **sight) -> dict[str, torch.Tensor]:
         """What a recording shows of this learner's decision for obs (E, N, O): ``q`` (E, N, A).
         ``sight`` (the env's ``visible`` and ``relative``) is for learners that use them (AVGM)."""
-        q, _ = self.actor(self.agent_inputs(obs).unsqueeze(1), hidden)
+        q, _ = self.actor(self.agent_inputs(obs.to(self.device)).unsqueeze(1), hidden)
         return {"q": q[:, 0]}
 
     # -- training helpers ---------------------------------------------------------------------------
     def update(self, batch: EpisodeBatch) -> dict[str, float]:
-        stats = self.losses(batch)
+        stats = self.losses(batch.to(self.device))
         self.updates += 1
         if self.updates % self.tcfg.target_update_interval == 0:
             self.sync_targets()

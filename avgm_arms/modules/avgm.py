@@ -39,7 +39,7 @@ def select_neighbours(visible: torch.Tensor, relative: torch.Tensor, k: int, mod
         cand = visible & others
         m = cand.sum(-1)
         if mode == "half_visible":
-            keep = torch.rand(cand.shape, generator=generator, device=visible.device) < 0.5
+            keep = torch.rand(cand.shape, generator=generator).to(visible.device) < 0.5  # a CPU generator
             cand = cand & keep
     else:
         raise ValueError(f"unknown neighbours mode '{mode}'; valid: {', '.join(NEIGHBOURS)}")
@@ -162,8 +162,9 @@ def candidate_actions(neighbour_lazy: torch.Tensor, n_actions: int) -> torch.Ten
     is searched as well as "all others cooperate" (where cooperating may be free riding).
     """
     k = neighbour_lazy.shape[-1]
-    prefix = torch.arange(k).unsqueeze(0) < torch.arange(1, k + 1).unsqueeze(1)  # (m, K): slot < m
-    b = torch.arange(n_actions).view(n_actions, 1, 1)  # (A, 1, 1)
+    dev = neighbour_lazy.device
+    prefix = torch.arange(k, device=dev).unsqueeze(0) < torch.arange(1, k + 1, device=dev).unsqueeze(1)  # (m, K)
+    b = torch.arange(n_actions, device=dev).view(n_actions, 1, 1)  # (A, 1, 1)
     lazy = neighbour_lazy.unsqueeze(-2).unsqueeze(-2)  # (..., N, 1, 1, K)
     sets = torch.where(prefix, b, lazy).flatten(-3, -2)  # (..., N, A K, K)
     return torch.cat([neighbour_lazy.unsqueeze(-2), sets], -2)
@@ -209,7 +210,7 @@ def straight_through(logits: torch.Tensor, generator: torch.Generator | None = N
     gradient then flows through the Gumbel-softmax); without, it is the argmax.
     """
     if generator is not None:
-        u = torch.rand(logits.shape, generator=generator).clamp_(1e-10, 1.0 - 1e-7)
+        u = torch.rand(logits.shape, generator=generator).to(logits.device).clamp_(1e-10, 1.0 - 1e-7)
         logits = logits - torch.log(-torch.log(u))
     return _StraightThrough.apply(logits)
 
@@ -263,7 +264,7 @@ def greedy_marginal(q_coll: torch.Tensor, lazy: torch.Tensor, allowed: torch.Ten
     """
     a = q_coll.shape[-1]
     if candidates is None:
-        candidates = torch.arange(q_coll.shape[-2]).expand(*q_coll.shape[:-2], -1)
+        candidates = torch.arange(q_coll.shape[-2], device=q_coll.device).expand(*q_coll.shape[:-2], -1)
         if allowed is not None:  # a disallowed category is replaced by the first allowed one
             first = allowed.float().argmax(-1, keepdim=True).expand_as(candidates)
             candidates = torch.where(allowed.expand_as(candidates), candidates, first)
