@@ -7,7 +7,8 @@ physics of the same macro-steps, with the physics on one core and on every core.
 Each row trains ``configs/colift_2arms.yaml`` (with ``env.n_arms`` and, past 3 arms, ``min_lifters``
 3) in a temporary folder, in this process, with ``train.physics_threads`` T (0: every core) and one
 torch thread. "bare" is ``mujoco.mj_step(model, data, substeps)`` timed on one core from states of
-random play, times the number of macro-steps the run simulated (collection and evaluation); the
+random play (measured once per arm count, before any training), times the number of macro-steps
+the run simulated (collection and evaluation); the
 ratio wall / bare is the goal of issue 12 (<= 0.75 for QMIX on a 2-core machine). "collect" and
 "update" split the wall time between stepping the envs (policy forward passes included) and the
 learner's updates; the rest is evaluation bookkeeping, checkpoints and logging.
@@ -67,7 +68,7 @@ class Timed:
             self.seconds += time.perf_counter() - t0
 
 
-def train_row(algo: str, n_arms: int, threads: int, env_steps: int, seed: int) -> dict:
+def train_row(algo: str, n_arms: int, threads: int, env_steps: int, seed: int, bare_step_ms: float) -> dict:
     k = 2 if n_arms <= 3 else 3
     overrides = [f"algo={algo}", f"seed={seed}", f"env_steps={env_steps}", f"env.n_arms={n_arms}",
                  f"env.min_lifters={k}", f"train.physics_threads={threads}", "train.progress=false",
@@ -92,7 +93,7 @@ def train_row(algo: str, n_arms: int, threads: int, env_steps: int, seed: int) -
             wall, cpu = time.perf_counter() - t0, time.process_time() - cpu0
     finally:
         colift_env.simulate_many = simulate
-    bare = bare_ms(n_arms, k) * macro_steps[0] / 1e3
+    bare = bare_step_ms * macro_steps[0] / 1e3
     return {"algo": algo, "n_arms": n_arms, "k": k, "threads": trainer.runner.threads or 1, "wall": wall,
             "cpu": cpu, "collect": collect.seconds, "update": update.seconds, "macro_steps": macro_steps[0],
             "bare": bare, "ratio": wall / bare, "success": summary.get("success_rate")}
@@ -108,11 +109,14 @@ def main() -> None:
     parser.add_argument("--out", default="results/bench_train.md")
     args = parser.parse_args()
     torch.set_num_threads(1)
+    # the bare physics first, on a quiet process (no thread pool started yet)
+    bare = {n: bare_ms(n, 2 if n <= 3 else 3) for n in args.arms}
+    print("bare mj_step ms per macro-step:", bare, flush=True)
     rows = []
     for n in args.arms:
         for algo in args.algos:
             for th in args.threads:
-                r = train_row(algo, n, th, args.env_steps, args.seed)
+                r = train_row(algo, n, th, args.env_steps, args.seed, bare[n])
                 print(r, flush=True)
                 rows.append(r)
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()

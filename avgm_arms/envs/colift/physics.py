@@ -188,7 +188,14 @@ def simulate_many(physics: list[ColiftPhysics], controls: np.ndarray, threads: i
         for w in _UNSTABLE:
             d.warning[w].number = 0
     initial = np.stack([p._begin() for p in physics])
-    states, sensors = pool.rollout([p.model for p in physics], scratch, initial, controls, skip_checks=False)
+    m = physics[0].model
+    nbatch, nstep = controls.shape[:2]
+    states = np.empty((nbatch, nstep, initial.shape[1]))
+    sensors = np.empty((nbatch, nstep, m.nsensordata))
+    # shapes and dtypes are ours (float64, C order), so the wrapper's checks are skipped
+    pool.rollout([p.model for p in physics], scratch, np.ascontiguousarray(initial),
+                 np.ascontiguousarray(controls, dtype=np.float64), skip_checks=True, nstep=nstep, state=states,
+                 sensordata=sensors, chunk_size=max(1, nbatch // (max(threads, 1) * 10)))
     if any(d.warning[w].number for d in scratch for w in _UNSTABLE) or not np.all(np.isfinite(states[:, -1])):
         raise PhysicsError("MuJoCo reported an unstable simulation (bad qacc/qpos/qvel)")
     for p, st, control in zip(physics, states, controls):
