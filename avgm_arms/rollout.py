@@ -20,7 +20,7 @@ from typing import Protocol
 import numpy as np
 
 from avgm_arms.config import ConfigError
-from avgm_arms.envs.base import step_many
+from avgm_arms.envs.group import LocalEnvs
 
 
 @dataclass
@@ -67,37 +67,36 @@ class Policy(Protocol):
 POLICIES = ("scripted", "random")
 
 
-def play(envs: list, policy: Policy, seeds: list[int], on_reset=None, on_step=None,
-         threads: int = 0) -> list[EpisodeStats]:
+def play(envs, policy: Policy, seeds: list[int], on_reset=None, on_step=None, threads: int = 0) -> list[EpisodeStats]:
     """One episode in each env (env e reset with ``seeds[e]``), in lockstep: one ``policy.act`` per
-    step for every env (a finished env's actions are drawn and ignored), the envs stepped together
-    (:func:`~avgm_arms.envs.base.step_many`: co-lift's physics on ``threads`` threads, 0 the calling
-    one; the results do not depend on it). Returns the episodes' stats.
+    step for every env (a finished env's actions are drawn and ignored), the envs stepped together.
+    ``envs`` is a list of envs (co-lift's physics then runs on ``threads`` threads, 0 the calling
+    one) or an env group of :mod:`avgm_arms.envs.group` (worker processes); the results are the
+    same either way. Returns the episodes' stats.
 
     ``on_reset(e, obs, infos)`` and ``on_step(e, actions, obs, rewards, terminated, truncated, infos,
     extras)`` (PettingZoo dicts, ``obs`` the next observations; ``extras`` env e's slice) let the trainer fill its replay arrays and
     a recorder draw.
     """
-    agents = list(envs[0].possible_agents)
+    group = LocalEnvs(envs, threads) if isinstance(envs, list) else envs
+    agents = group.possible_agents
     n = len(agents)
-    obs = np.zeros((len(envs), n, envs[0].info.obs_dim), np.float32)
+    obs = np.zeros((len(group), n, group.info.obs_dim), np.float32)
     infos: list[dict] = []
-    for e, env in enumerate(envs):
-        o, inf = env.reset(seed=int(seeds[e]))
+    for e, (o, inf) in enumerate(group.reset(seeds)):
         obs[e] = np.stack([o[a] for a in agents])
         infos.append(inf)
         if on_reset:
             on_reset(e, o, inf)
     if hasattr(policy, "reset"):
-        policy.reset(len(envs))
-    stats = [EpisodeStats(n) for _ in envs]
-    active = np.ones(len(envs), bool)
+        policy.reset(len(group))
+    stats = [EpisodeStats(n) for _ in range(len(group))]
+    active = np.ones(len(group), bool)
     while active.any():
         actions, extras = policy.act(obs, infos)
         running = np.flatnonzero(active)
         acts = [{a: int(actions[e, i]) for i, a in enumerate(agents)} for e in running]
-        results = step_many([envs[e] for e in running], acts, threads)
-        for e, act, (o, rew, term, trunc, inf) in zip(running, acts, results):
+        for e, act, (o, rew, term, trunc, inf) in zip(running, acts, group.step(running, acts)):
             obs[e] = np.stack([o[a] for a in agents])
             infos[e] = inf
             stats[e].add(rew, inf)

@@ -11,17 +11,39 @@ import torch
 
 from avgm_arms.buffer import empty_episodes
 from avgm_arms.envs.base import physics_threads as physics_threads_for
+from avgm_arms.envs.group import LocalEnvs, WorkerEnvs
 from avgm_arms.rollout import LearnerPolicy, play
 
 
 class Runner:
-    """Owns ``n_envs`` environments of one task; ``run`` plays one episode in each."""
+    """Owns ``n_envs`` environments of one task; ``run`` plays one episode in each.
 
-    def __init__(self, make_env: Callable[[], object], n_envs: int, physics_threads: int = 1):
-        self.envs = [make_env() for _ in range(n_envs)]
-        self.threads = physics_threads_for(physics_threads, n_envs)
-        self.info = self.envs[0].info
-        self.agents = list(self.envs[0].possible_agents)
+    ``env_workers`` 0 or 1: the envs live in this process, co-lift's physics on ``physics_threads``
+    threads (0: every core); W >= 2: in W worker processes (``make_env`` must then pickle: a
+    module-level function or a partial of one), each stepping its share on its own core.
+    """
+
+    def __init__(self, make_env: Callable[[], object], n_envs: int, physics_threads: int = 1, env_workers: int = 0):
+        self.make_env, self.n_envs = make_env, n_envs
+        workers = min(env_workers, n_envs)
+        if workers >= 2:
+            self.threads = 1
+            self.envs = WorkerEnvs(make_env, n_envs, workers)
+        else:
+            self.threads = physics_threads_for(physics_threads, n_envs)
+            self.envs = LocalEnvs([make_env() for _ in range(n_envs)], self.threads)
+        self.info = self.envs.info
+        self.agents = self.envs.possible_agents
+        self._local = None
+
+    def local_env(self):
+        """An env of this task in this process (for recordings), made on first use."""
+        if self._local is None:
+            self._local = self.envs.envs[0] if isinstance(self.envs, LocalEnvs) else self.make_env()
+        return self._local
+
+    def close(self) -> None:
+        self.envs.close()
 
     def run(self, learner, epsilon: float, seeds: list[int], generator: torch.Generator):
         """One episode per env (env e reset with ``seeds[e]``) by ``learner`` at ``epsilon``, through
@@ -31,7 +53,7 @@ class Runner:
 
         def store(e: int, t: int, obs: dict, infos: dict) -> None:
             data["obs"][e, t] = np.stack([obs[a] for a in agents])
-            data["state"][e, t] = self.envs[e].state()
+            data["state"][e, t] = self.envs.state(e)
             data["visible"][e, t] = np.stack([infos[a]["visible"] for a in agents])
             data["relative"][e, t] = np.stack([infos[a]["relative"] for a in agents])
 
@@ -48,7 +70,7 @@ class Runner:
             steps[e] += 1
 
         stats = play(self.envs, LearnerPolicy(learner, epsilon, generator), seeds,
-                     on_reset=lambda e, obs, infos: store(e, 0, obs, infos), on_step=on_step, threads=self.threads)
+                     on_reset=lambda e, obs, infos: store(e, 0, obs, infos), on_step=on_step)
         return data, stats
 
 

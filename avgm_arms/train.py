@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import time
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -63,7 +64,7 @@ class Trainer:
             torch.set_num_threads(t.torch_threads)
         torch.manual_seed(cfg.seed)
         env_cfg = cfg.env_model
-        self.runner = Runner(lambda: env_from_config(env_cfg), t.n_envs, t.physics_threads)
+        self.runner = Runner(partial(env_from_config, env_cfg), t.n_envs, t.physics_threads, t.env_workers)
         self.info = self.runner.info
         self.learner = learner_class(cfg.algo)(self.info, cfg)
         self.buffer = ReplayBuffer(self.info, t.buffer_size)
@@ -105,6 +106,8 @@ class Trainer:
                 else "it had no checkpoint yet and will start again from step 0"
             raise Interrupted(f"interrupted at env step {self.env_steps}; {at}; continue with "
                            f"avgm-arms train --resume {self.run_dir}") from None
+        finally:
+            self.runner.close()
 
     def _train(self) -> dict[str, Any]:
         from tqdm import tqdm
@@ -216,7 +219,7 @@ class Trainer:
         from avgm_arms.recording import record_episodes
         from avgm_arms.rollout import LearnerPolicy
 
-        env = self.runner.envs[0]
+        env = self.runner.local_env()
         path = self.run_dir / "recordings" / f"eval_{self.env_steps:09d}.rrd"
         path.parent.mkdir(exist_ok=True)
         record_episodes(env, LearnerPolicy(self.learner, explain=True), path, episodes=1,
@@ -297,7 +300,11 @@ def evaluate_dir(run_dir: str | Path, episodes: int | None = None, overrides: li
     env, learner = load_run(run_dir, overrides)
     cfg = learner.cfg
     env_cfg = env.cfg
-    runner = Runner(lambda: env_from_config(env_cfg), cfg.train.n_envs, cfg.train.physics_threads)
-    result = evaluate(learner, runner, cfg.seed, episodes or cfg.train.eval_episodes)
+    runner = Runner(partial(env_from_config, env_cfg), cfg.train.n_envs, cfg.train.physics_threads,
+                    cfg.train.env_workers)
+    try:
+        result = evaluate(learner, runner, cfg.seed, episodes or cfg.train.eval_episodes)
+    finally:
+        runner.close()
     return {"run_dir": str(run_dir), "algo": cfg.algo, "seed": cfg.seed, "n_agents": env.info.n_agents,
             **({"env": dict(sorted(env_cfg.model_dump().items()))} if overrides else {}), **result}

@@ -147,3 +147,29 @@ def test_stepping_envs_together_matches_stepping_them_one_by_one(threads):
         for env_a, env_b in zip(step_a, step_b):
             for x, y in zip(env_a, env_b):
                 np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+
+
+def test_worker_envs_raise_the_workers_errors_here_and_close():
+    """An env worker's exception arrives with its type (a bad action is the caller's ValueError); a
+    killed worker is one RuntimeError naming it."""
+    from functools import partial
+
+    from avgm_arms.envs import env_from_config
+    from avgm_arms.envs.colift.env import Config
+    from avgm_arms.envs.group import WorkerEnvs
+
+    group = WorkerEnvs(partial(env_from_config, Config(n_arms=2, substeps=40)), 3, 2)
+    try:
+        group.reset([0, 1, 2])
+        with pytest.raises(ValueError, match="invalid action 9"):
+            group.step([0, 2], [{"arm_0": 0, "arm_1": 0}, {"arm_0": 9, "arm_1": 0}])
+        obs, rewards, *_ = group.step([0, 1], [{"arm_0": 0, "arm_1": 0}] * 2)[1]  # the pipes stay in step
+        assert set(obs) == {"arm_0", "arm_1"} and group.state(1).shape == (group.info.state_dim,)
+        group.procs[1].kill()
+        group.procs[1].join()
+        with pytest.raises(RuntimeError, match="env worker 1 exited unexpectedly"):
+            group.step([2], [{"arm_0": 0, "arm_1": 0}])
+    finally:
+        group.close()
+    assert not group.procs

@@ -181,14 +181,16 @@ def test_transfer_checks_observation_and_action_sizes():
 
 
 def test_colift_training_is_the_same_whatever_the_physics_thread_count(tmp_path):
-    """train.physics_threads spreads the n_envs simulations over threads; the run must not change."""
+    """train.physics_threads spreads the n_envs simulations over threads, train.env_workers the envs
+    over processes; the run must not change."""
     pytest.importorskip("mujoco")
     args = QUIET + ["algo=qmix", "env_steps=120", "train.n_envs=3", "train.batch_size=2", "train.learning_starts=2",
                     "train.eval_episodes=3", "train.eval_interval=60", "env.max_steps=6", "env.substeps=60"]
     runs = {t: train("configs/colift_2arms.yaml", args + [f"train.physics_threads={t}"], out=tmp_path / f"t{t}")
             for t in (1, 2, 3)}
-    assert rows(tmp_path / "t1") == rows(tmp_path / "t2") == rows(tmp_path / "t3")
-    assert without_wall(runs[1]) == without_wall(runs[2]) == without_wall(runs[3])
+    runs["w"] = train("configs/colift_2arms.yaml", args + ["train.env_workers=2"], out=tmp_path / "tw")
+    assert rows(tmp_path / "t1") == rows(tmp_path / "t2") == rows(tmp_path / "t3") == rows(tmp_path / "tw")
+    assert without_wall(runs[1]) == without_wall(runs[2]) == without_wall(runs[3]) == without_wall(runs["w"])
 
 
 def test_device_cuda_without_a_gpu_is_one_line(tmp_path, capsys):
