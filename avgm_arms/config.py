@@ -157,15 +157,24 @@ class TrainSection(StrictModel):
     progress: bool = Field(True, description="show a progress bar")
     physics_threads: int = Field(0, ge=0, description="threads that step the n_envs co-lift simulations "
                                  "together (0: every core this process may use); results do not depend on it")
-    env_workers: int = Field(0, ge=0, description="worker processes the n_envs environments are split over, "
-                             "each stepping its share (0 or 1: all in this process, physics_threads for co-lift); "
-                             "results do not depend on it")
+    env_workers: Literal["auto"] | int = Field(
+        0, description="worker processes the n_envs environments are split over, each stepping its share "
+        "(0 or 1: all in this process, co-lift's physics on physics_threads; auto: one per core, at most n_envs); "
+        "results do not depend on it")
     device: Literal["cpu", "cuda", "auto"] = Field(
         "cpu", description="where the learner's networks and updates run: cpu, cuda, or auto (cuda where torch "
         "sees a GPU); acting and exploration draws stay on the CPU generators, so a seed gives the same run up to "
         "floating-point noise")
     torch_threads: int = Field(1, ge=0, description="torch CPU threads (0: torch's default); "
                                "these small networks run fastest on one")
+
+
+    @pydantic.field_validator("env_workers", mode="before")
+    @classmethod
+    def _workers(cls, v):
+        if v == "auto" or (isinstance(v, int) and not isinstance(v, bool) and v >= 0):
+            return v
+        raise ValueError("expected 'auto' or an integer >= 0")
 
 
 class ModelSection(StrictModel):

@@ -19,13 +19,14 @@ class Runner:
     """Owns ``n_envs`` environments of one task; ``run`` plays one episode in each.
 
     ``env_workers`` 0 or 1: the envs live in this process, co-lift's physics on ``physics_threads``
-    threads (0: every core); W >= 2: in W worker processes (``make_env`` must then pickle: a
+    threads (0: every core); W >= 2 (``auto``: one per core, at most ``n_envs``): in W worker processes (``make_env`` must then pickle: a
     module-level function or a partial of one), each stepping its share on its own core.
     """
 
-    def __init__(self, make_env: Callable[[], object], n_envs: int, physics_threads: int = 1, env_workers: int = 0):
+    def __init__(self, make_env: Callable[[], object], n_envs: int, physics_threads: int = 1,
+                 env_workers: int | str = 0):
         self.make_env, self.n_envs = make_env, n_envs
-        workers = min(env_workers, n_envs)
+        workers = physics_threads_for(0, n_envs) if env_workers == "auto" else min(env_workers, n_envs)
         if workers >= 2:
             self.threads = 1
             self.envs = WorkerEnvs(make_env, n_envs, workers)

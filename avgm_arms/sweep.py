@@ -105,7 +105,8 @@ def run_one(config: str, overrides: list[str], run_dir: str, resume: bool) -> di
     from avgm_arms.train import train
 
     torch.set_num_threads(1)
-    overrides = ["train.physics_threads=1", *overrides]  # one core per Ray task; a later override wins
+    # one core per Ray task (no env workers, physics on the calling thread); a later override wins
+    overrides = ["train.physics_threads=1", "train.env_workers=0", *overrides]
     run_path = Path(run_dir)
     run_path.parent.mkdir(parents=True, exist_ok=True)
     log = run_path.with_name(run_path.name + ".log")

@@ -16,6 +16,7 @@ seed: 0
 env_steps: 16000
 train:
   n_envs: 4
+  env_workers: auto  # one env process per core (at most n_envs): the physics and the Python of the steps on every core
   batch_size: 32
   buffer_size: 2000
   updates_per_collect: 4  # updates are cheap next to the physics: about one per episode collected
