@@ -28,11 +28,9 @@ class Runner:
         self.make_env, self.n_envs = make_env, n_envs
         workers = physics_threads_for(0, n_envs) if env_workers == "auto" else min(env_workers, n_envs)
         if workers >= 2:
-            self.threads = 1
             self.envs = WorkerEnvs(make_env, n_envs, workers)
         else:
-            self.threads = physics_threads_for(physics_threads, n_envs)
-            self.envs = LocalEnvs([make_env() for _ in range(n_envs)], self.threads)
+            self.envs = LocalEnvs([make_env() for _ in range(n_envs)], physics_threads_for(physics_threads, n_envs))
         self.info = self.envs.info
         self.agents = self.envs.possible_agents
         self._local = None

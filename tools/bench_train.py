@@ -104,6 +104,9 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default="results/bench_train.md")
     args = parser.parse_args()
+    for mode in args.modes:
+        if mode[:1] not in ("t", "w") or not mode[1:].isdigit():
+            parser.error(f"--modes: '{mode}' is not tT or wW (T, W integers)")
     torch.set_num_threads(1)
     # the bare physics first, on a quiet process (no thread pool started yet)
     bare = {n: bare_ms(n, 2 if n <= 3 else 3) for n in args.arms}
@@ -112,8 +115,6 @@ def main() -> None:
     for n in args.arms:
         for algo in args.algos:
             for mode in args.modes:
-                if mode[:1] not in ("t", "w") or not mode[1:].isdigit():
-                    parser.error(f"--modes: '{mode}' is not tT or wW (T, W integers)")
                 r = train_row(algo, n, mode, args.env_steps, args.seed, bare[n])
                 print(r, flush=True)
                 rows.append(r)

@@ -89,15 +89,16 @@ class WorkerEnvs:
         share: dict[int, list] = {}
         for e, arg in zip(indices, args):
             share.setdefault(int(self.owner[e]), []).append((int(self.slot[e]), arg))
+        sent = []
         for w, items in share.items():
             try:
                 self.conns[w].send((command, items))
             except (BrokenPipeError, OSError):
-                share = {v: share[v] for v in share if v < w}  # only those that got their share reply
-                self._drain(share)
+                self._drain(sent)  # the workers that got their share reply; read them first
                 self.procs[w].join(timeout=5)
                 raise RuntimeError(f"env worker {w} exited unexpectedly (exit code {self.procs[w].exitcode})") from None
-        replies = {w: iter(r) for w, r in self._drain(share).items()}
+            sent.append(w)
+        replies = {w: iter(r) for w, r in self._drain(sent).items()}
         out = []
         for e in indices:
             *result, state = next(replies[int(self.owner[e])])
@@ -105,10 +106,10 @@ class WorkerEnvs:
             out.append(tuple(result))
         return out
 
-    def _drain(self, share: dict) -> dict:
-        """Every worker's reply (so that none is left in a pipe), then the first error raised."""
+    def _drain(self, workers: list[int]) -> dict:
+        """Every named worker's reply (so that none is left in a pipe), then the first error raised."""
         replies, error = {}, None
-        for w in share:
+        for w in workers:
             try:
                 replies[w] = self._receive(w)
             except Exception as exc:  # noqa: BLE001 - re-raised below, after the other replies
