@@ -35,6 +35,7 @@ class EnvInfo:
     action_names: tuple[str, ...]
     coop_action: int  # index of the cooperative action (lone use of it is penalised)
     coop_actions: tuple[int, ...] = ()  # every cooperative action where there are several (grid attacks)
+    lazy_action: int | None = None  # an action that cannot lead to cooperation (stay, idle), where the task has one
 
     @property
     def cooperative_actions(self) -> tuple[int, ...]:

@@ -69,6 +69,7 @@ class Env(TeamEnv):
                 episode_limit=cfg.episode_limit,
                 action_names=names,
                 coop_action=COOPERATE,
+                lazy_action=COOPERATE + 1,
             )
         )
         self._visible = ~np.eye(n, dtype=bool)

@@ -34,7 +34,7 @@ from typing import Literal
 import torch
 from pydantic import Field, model_validator
 
-from avgm_arms.config import StrictModel
+from avgm_arms.config import ConfigError, StrictModel
 from avgm_arms.learners.base import Learner
 from avgm_arms.modules import ActionEncoder, RewardModel, greedy_marginal, make_mixer, select_neighbours
 from avgm_arms.modules.avgm import (Attended, CollHead, candidate_actions, greedy_over_candidates, marginal,
@@ -97,6 +97,11 @@ class AVGMConfig(StrictModel):
         "(continuous: the z* search then runs over the codes of the candidate neighbour actions). Default "
         "measured: trained by Eq. 12 through the straight-through argmax, the categories never split "
         "'one other cooperates' from 'two do' (README deviations table)")
+    lazy_action: Literal["alone", "declared"] = Field(
+        "alone", description="a_l, the lazy action of Eq. 8: argmax Q_alone (Eq. 9, the paper's practice) or the "
+        "task's declared action that cannot lead to cooperation (stay, idle: the paper's definition of a_l). "
+        "Where agents always see each other Q_alone is never trained (M_i = 0 never holds) and its argmax is "
+        "whatever the shared trunk makes of it, a cooperative action in some seeds (``lazy_is_coop``)")
     z_usage_decay: float = Field(0.99, gt=0, lt=1, description="EMA decay of category usage")
     z_min_usage: float = Field(1e-3, ge=0, description="categories used less are left out of z*")
 
@@ -136,10 +141,19 @@ class AVGMLearner(Learner):
             encoder_nets.append("team_reward_model")
         self.add_optimiser("encoder", *encoder_nets)
         self.coop = torch.tensor(self.info.cooperative_actions, device=self.device)
+        if c.lazy_action == "declared" and self.info.lazy_action is None:
+            raise ConfigError("avgm.lazy_action: 'declared', but this task declares no lazy action; "
+                              "valid choices here: 'alone'")
         self.z_usage = torch.zeros(self.z, device=self.device)  # EMA of how often each category is emitted
         self.usage_steps = 0  # for the EMA's bias correction
 
     # -- pieces -----------------------------------------------------------------------------------
+    def lazy(self, alone: torch.Tensor) -> torch.Tensor:
+        """a_l (...) for Q_alone values (..., A): argmax Q_alone (Eq. 9), or the task's declared lazy action."""
+        if self.cfg.avgm.lazy_action == "declared":
+            return torch.full(alone.shape[:-1], self.info.lazy_action, dtype=torch.long, device=alone.device)
+        return alone.argmax(-1)
+
     def critic_values(self, prefix: str, x: torch.Tensor):
         """x (B, T, N, I) -> Q_coll (B, T, N, Z, A), Q_alone (B, T, N, A); prefix "" or "target_"."""
         feat, _ = self.nets[prefix + "critic"].features(x)
@@ -223,7 +237,7 @@ class AVGMLearner(Learner):
         obs = obs.to(self.device)
         x = self.agent_inputs(obs).unsqueeze(1)  # (E, 1, N, I)
         feat, _ = self.nets["critic"].features(x)
-        lazy = self.nets["critic"].out(feat).argmax(-1)
+        lazy = self.lazy(self.nets["critic"].out(feat))
         if visible is None or relative is None or c.z_search == "usage":
             phi, z_star = greedy_marginal(self.nets["coll_head"].all(feat), lazy, self.allowed(), by=c.z_star)
         else:
@@ -292,7 +306,7 @@ class AVGMLearner(Learner):
         with torch.no_grad():
             feat_d, head = feat.detach(), self.nets["coll_head"]
             alone_d = alone_t.detach()  # the policy's target where M_i = 0
-            lazy = alone_d.argmax(-1)  # a_l (Eq. 9)
+            lazy = self.lazy(alone_d)  # a_l (Eq. 9)
             if c.credit == "actual":
                 phi = marginal(head(feat_d, z_idx), lazy)
             else:

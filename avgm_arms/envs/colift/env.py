@@ -115,7 +115,7 @@ class Env(TeamEnv):
         state_dim = 11 + n * (8 + n_act)
         self._init_spaces(EnvInfo(
             n_agents=n, n_actions=n_act, obs_dim=obs_dim, state_dim=state_dim, rel_dim=3,
-            episode_limit=cfg.max_steps, action_names=ctl.ACTIONS, coop_action=ctl.GRASP_LIFT,
+            episode_limit=cfg.max_steps, action_names=ctl.ACTIONS, coop_action=ctl.GRASP_LIFT, lazy_action=ctl.IDLE,
         ))
         m = self.physics.model
         self._ctrl_low, self._ctrl_high = m.actuator_ctrlrange[:, 0], m.actuator_ctrlrange[:, 1]

@@ -124,7 +124,7 @@ class GridEnv(TeamEnv):
         self._init_spaces(EnvInfo(
             n_agents=n_agents, n_actions=n_act, obs_dim=obs_dim, state_dim=state_dim, rel_dim=2,
             episode_limit=cfg.max_steps, action_names=names, coop_action=self.attack_base,
-            coop_actions=tuple(range(self.attack_base, n_act)),
+            coop_actions=tuple(range(self.attack_base, n_act)), lazy_action=list(MOVES).index("stay"),
         ))
         self._eye = np.eye(n_act, dtype=np.float32)
 
