@@ -8,6 +8,7 @@ import pytest
 import torch
 
 from avgm_arms.buffer import EpisodeBatch
+from avgm_arms.config import ConfigError
 from avgm_arms.envs.base import EnvInfo
 from avgm_arms.learners import ALGOS, AVGMLearner
 from avgm_arms.learners.base import Learner
@@ -254,18 +255,25 @@ def test_greedy_marginal_pivotal_case():
     (True, "usage", "categorical", "qmix"), (False, "usage", "categorical", "qmix"),
     (True, "candidates", "categorical", "qmix"), (False, "candidates", "categorical", "qmix"),
     (False, "candidates", "continuous", "qmix"), (False, "candidates", "categorical", "vdn"),
-    (True, "candidates", "continuous", "vdn")])
+    (True, "candidates", "continuous", "vdn"), (False, "candidates", "continuous", "declared")])
 def test_avgm_losses_by_hand(visible_all, z_search, output, mixer):
     """AVGM's TD (Eqs. 6-7), policy (Eqs. 9-11) and encoder (Eq. 12) losses, recomputed with loops:
     Q_c = Q_coll(z_i, a_i) if M_i > 0 else Q_alone(a_i); y = r + gamma Q_tot^-(max_a Q_c^-(z', a)),
     z' from the replayed next actions; a_l = argmax Q_alone; (z*, a*) = argmax Q_coll over every
     category (z_search=usage before any update allows all); phi* = Q_coll(z*, a) - Q_coll(z*, a_l).
     With a continuous encoder output z is the code tanh(logits) and z* the best candidate's code;
-    with the VDN mixer Q_tot is the plain sum of the Q_c."""
-    inf = info(n=3, a=3)
+    with the VDN mixer Q_tot is the plain sum of the Q_c. ``mixer="declared"``: QMIX with
+    ``lazy_action=declared``, a_l the task's lazy action (here 1) for every agent instead of argmax Q_alone."""
+    declared = mixer == "declared"
+    mixer = "qmix" if declared else mixer
+    inf = EnvInfo(3, 3, 4, 5, 2, 3, ("a0", "a1", "a2"), 0, lazy_action=1)
     zd = 16
     lrn = learner("avgm", inf, avgm={"z_search": z_search, "policy_actions": "all", "z_dim": zd, "alone_td": "off",
-                                     "encoder_output": output, "mixer": mixer})
+                                     "encoder_output": output, "mixer": mixer,
+                                     "lazy_action": "declared" if declared else "alone"})
+
+    def lazy_of(alone_values):
+        return 1 if declared else int(alone_values.argmax())
     continuous = output == "continuous"
     vis = torch.ones(2, 4, 3, 3, dtype=torch.bool)
     if not visible_all:
@@ -309,11 +317,11 @@ def test_avgm_losses_by_hand(visible_all, z_search, output, mixer):
                     z = category(bi, ti, i, a)
                     head = torch.no_grad()(lambda zz: nets["coll_head"](feat[bi, ti, i], torch.as_tensor(zz)))
                     q_c.append(head(z)[a[i]])
-                    lazy = int(alone.argmax())
+                    lazy = lazy_of(alone)
                     if z_search == "usage":  # every category (all allowed before the first update)
                         cands = range(zd)
                     else:  # the categories of: all neighbours lazy; the m nearest take b, the rest lazy; replayed
-                        lazies = [int(nets["critic"].out(feat[bi, ti, j]).argmax()) for j in range(n)]
+                        lazies = [lazy_of(nets["critic"].out(feat[bi, ti, j])) for j in range(n)]
                         js = sorted(neighbours(bi, ti, i), key=lambda j: float(b.relative[bi, ti, i, j].norm()))
                         sets = [list(lazies)]
                         for act_b in range(inf.n_actions):
@@ -381,6 +389,29 @@ def test_avgm_lazy_action_is_the_argmax_of_q_alone():
     lazy = alone[:, 0].argmax(-1)
     assert (out["phi"].gather(-1, lazy[..., None]) == 0).all()
     assert not (alone[:, 0].argmin(-1) == lazy).all()
+
+
+def test_avgm_declared_lazy_action_replaces_the_argmax_of_q_alone():
+    """lazy_action=declared: phi*(a_l) = 0 at the task's lazy action, not at argmax Q_alone; a task that
+    declares none is refused naming the field and the valid choice."""
+    inf = EnvInfo(2, 4, 4, 5, 2, 3, tuple(f"a{i}" for i in range(4)), 0, lazy_action=3)
+    lrn = learner("avgm", inf, avgm={"z_dim": 6, "lazy_action": "declared"})
+    obs = torch.randn(7, 2, inf.obs_dim, generator=torch.Generator().manual_seed(0))
+    out = lrn.explain(obs, None)
+    _, alone = lrn.critic_values("", obs.unsqueeze(1))
+    assert (out["phi"][..., 3] == 0).all()
+    assert (alone[:, 0].argmax(-1) != 3).any()  # the declared action is not Q_alone's choice here
+    with pytest.raises(ConfigError, match="avgm.lazy_action.*'alone'"):
+        learner("avgm", info(n=2, a=4), avgm={"lazy_action": "declared"})
+
+
+def test_the_tasks_declare_a_lazy_action_that_cannot_cooperate():
+    from avgm_arms import make_env
+
+    for task, name in [("matrix", "lazy_1"), ("grid_lift", "stay"), ("colift", "idle")]:
+        inf = make_env(task).info
+        assert inf.action_names[inf.lazy_action] == name
+        assert inf.lazy_action not in inf.cooperative_actions
 
 
 def test_buffer_counts_successful_steps():
