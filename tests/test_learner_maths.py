@@ -255,7 +255,8 @@ def test_greedy_marginal_pivotal_case():
     (True, "usage", "categorical", "qmix"), (False, "usage", "categorical", "qmix"),
     (True, "candidates", "categorical", "qmix"), (False, "candidates", "categorical", "qmix"),
     (False, "candidates", "continuous", "qmix"), (False, "candidates", "categorical", "vdn"),
-    (True, "candidates", "continuous", "vdn"), (False, "candidates", "continuous", "declared")])
+    (True, "candidates", "continuous", "vdn"), (False, "candidates", "continuous", "declared"),
+    (False, "candidates", "continuous", "separate")])
 def test_avgm_losses_by_hand(visible_all, z_search, output, mixer):
     """AVGM's TD (Eqs. 6-7), policy (Eqs. 9-11) and encoder (Eq. 12) losses, recomputed with loops:
     Q_c = Q_coll(z_i, a_i) if M_i > 0 else Q_alone(a_i); y = r + gamma Q_tot^-(max_a Q_c^-(z', a)),
@@ -263,18 +264,26 @@ def test_avgm_losses_by_hand(visible_all, z_search, output, mixer):
     category (z_search=usage before any update allows all); phi* = Q_coll(z*, a) - Q_coll(z*, a_l).
     With a continuous encoder output z is the code tanh(logits) and z* the best candidate's code;
     with the VDN mixer Q_tot is the plain sum of the Q_c. ``mixer="declared"``: QMIX with
-    ``lazy_action=declared``, a_l the task's lazy action (here 1) for every agent instead of argmax Q_alone."""
-    declared = mixer == "declared"
-    mixer = "qmix" if declared else mixer
+    ``lazy_action=declared``, a_l the task's lazy action (here 1) for every agent instead of argmax Q_alone;
+    ``mixer="separate"``: QMIX with ``alone_net=separate``, Q_alone its own network."""
+    declared, separate = mixer == "declared", mixer == "separate"
+    mixer = "qmix" if declared or separate else mixer
     inf = EnvInfo(3, 3, 4, 5, 2, 3, ("a0", "a1", "a2"), 0, lazy_action=1)
     zd = 16
     lrn = learner("avgm", inf, avgm={"z_search": z_search, "policy_actions": "all", "z_dim": zd, "alone_td": "off",
                                      "encoder_output": output, "mixer": mixer,
-                                     "lazy_action": "declared" if declared else "alone"})
+                                     "lazy_action": "declared" if declared else "alone",
+                                     "alone_net": "separate" if separate else "shared"})
 
     def lazy_of(alone_values):
         return 1 if declared else int(alone_values.argmax())
     continuous = output == "continuous"
+    with torch.no_grad():  # targets unlike their networks, so that mixing the two up shows
+        g = torch.Generator().manual_seed(1)
+        for name, net in lrn.nets.items():
+            if name.startswith("target_"):
+                for p in net.parameters():
+                    p.add_(0.1 * torch.randn(p.shape, generator=g))
     vis = torch.ones(2, 4, 3, 3, dtype=torch.bool)
     if not visible_all:
         vis[:, :, 0] = False  # agent 0 sees nobody: Q_alone for it (M_0 = 0)
@@ -285,6 +294,8 @@ def test_avgm_losses_by_hand(visible_all, z_search, output, mixer):
         feat, _ = nets["critic"].features(b.obs)
         t_feat, _ = nets["target_critic"].features(b.obs)
         qp, _ = nets["policy"](b.obs)
+        alone_all = nets["alone"](b.obs)[0] if separate else nets["critic"].out(feat)
+        t_alone_all = nets["target_alone"](b.obs)[0] if separate else nets["target_critic"].out(t_feat)
     n, t_len = 3, 3
     visible = b.visible
 
@@ -312,7 +323,7 @@ def test_avgm_losses_by_hand(visible_all, z_search, output, mixer):
             q_c, next_c = [], []
             nxt_acts = b.actions[bi, ti + 1] if ti + 1 < t_len else qp[bi, ti + 1].argmax(-1)
             for i in range(n):
-                alone = nets["critic"].out(feat[bi, ti, i])
+                alone = alone_all[bi, ti, i]
                 if neighbours(bi, ti, i):
                     z = category(bi, ti, i, a)
                     head = torch.no_grad()(lambda zz: nets["coll_head"](feat[bi, ti, i], torch.as_tensor(zz)))
@@ -321,7 +332,7 @@ def test_avgm_losses_by_hand(visible_all, z_search, output, mixer):
                     if z_search == "usage":  # every category (all allowed before the first update)
                         cands = range(zd)
                     else:  # the categories of: all neighbours lazy; the m nearest take b, the rest lazy; replayed
-                        lazies = [lazy_of(nets["critic"].out(feat[bi, ti, j])) for j in range(n)]
+                        lazies = [lazy_of(alone_all[bi, ti, j]) for j in range(n)]
                         js = sorted(neighbours(bi, ti, i), key=lambda j: float(b.relative[bi, ti, i, j].norm()))
                         sets = [list(lazies)]
                         for act_b in range(inf.n_actions):
@@ -341,7 +352,7 @@ def test_avgm_losses_by_hand(visible_all, z_search, output, mixer):
                     z_next = category(bi, ti + 1, i, nxt_acts)
                     next_c.append(nets["target_coll_head"](t_feat[bi, ti + 1, i], torch.as_tensor(z_next)).max())
                 else:
-                    next_c.append(nets["target_critic"].out(t_feat[bi, ti + 1, i]).max())
+                    next_c.append(t_alone_all[bi, ti + 1, i].max())
             if mixer == "vdn":
                 q_tot, nxt = torch.stack(q_c).sum(), torch.stack(next_c).sum()
             else:

@@ -3,7 +3,7 @@
 Networks (parameters shared across agents):
   critic   one trunk with two heads: Q_alone(tau_i, a) (``critic``) and Q_coll(tau_i, z, a)
            (``coll_head``: z is an input of one shared network; every category at once for the
-           z* search)
+           z* search); ``alone_net=separate`` gives Q_alone its own network (``alone``, the paper's)
   mixer    QMIX mixer over Q_c (Eq. 7: Q_coll at the encoder's z_i when M_i > 0, else Q_alone)
   policy   Q_p(tau_i, a), the only network used to act (decentralised execution)
   encoder  attention over the neighbours' (relative features, actions) -> z_i, trained with the
@@ -102,6 +102,10 @@ class AVGMConfig(StrictModel):
         "task's declared action that cannot lead to cooperation (stay, idle: the paper's definition of a_l). "
         "Where agents always see each other Q_alone is never trained (M_i = 0 never holds) and its argmax is "
         "whatever the shared trunk makes of it, a cooperative action in some seeds (``lazy_is_coop``)")
+    alone_net: Literal["shared", "separate"] = Field(
+        "shared", description="Q_alone as a second head on Q_coll's trunk (shared) or its own network (separate: "
+        "the paper's theta_2 beside Q_coll's theta_1, and the authors' code). Shared is not the paper's and its "
+        "effect is not measured on its own (README deviations table)")
     z_usage_decay: float = Field(0.99, gt=0, lt=1, description="EMA decay of category usage")
     z_min_usage: float = Field(1e-3, ge=0, description="categories used less are left out of z*")
 
@@ -123,7 +127,11 @@ class AVGMLearner(Learner):
     def build(self) -> None:
         c = self.cfg.avgm
         self.z = c.z_dim
-        self.nets["critic"] = self.agent_net(self.n_actions)  # Q_alone head on the shared trunk
+        self.nets["critic"] = self.agent_net(self.n_actions)  # the trunk of Q_coll; its head is Q_alone if shared
+        critics = ["critic", "coll_head", "mixer"]
+        if c.alone_net == "separate":
+            self.nets["alone"] = self.agent_net(self.n_actions)
+            critics.append("alone")
         self.nets["coll_head"] = CollHead(self.nets["critic"].feature_dim, self.z, self.n_actions, self.mcfg.hidden)
         self.nets["mixer"] = make_mixer(c.mixer, self.n, self.info.state_dim, embed=self.mcfg.mixer_embed,
                                         hypernet_embed=self.mcfg.hypernet_embed)
@@ -131,9 +139,9 @@ class AVGMLearner(Learner):
         self.nets["encoder"] = ActionEncoder(self.in_dim, self.info.rel_dim, self.n_actions, self.z,
                                              c.encoder_embed, self.mcfg.hidden, pool=c.encoder_pool)
         self.nets["reward_model"] = RewardModel(self.in_dim, self.z, self.n_actions, self.mcfg.hidden)
-        self.add_targets("critic", "coll_head", "mixer")
+        self.add_targets(*critics)
         self.actor = self.nets["policy"]
-        self.add_optimiser("critic", "critic", "coll_head", "mixer")
+        self.add_optimiser("critic", *critics)
         self.add_optimiser("policy", "policy")
         encoder_nets = ["encoder", "reward_model"]
         if c.encoder_target == "sum_and_each":
@@ -157,7 +165,14 @@ class AVGMLearner(Learner):
     def critic_values(self, prefix: str, x: torch.Tensor):
         """x (B, T, N, I) -> Q_coll (B, T, N, Z, A), Q_alone (B, T, N, A); prefix "" or "target_"."""
         feat, _ = self.nets[prefix + "critic"].features(x)
-        return self.nets[prefix + "coll_head"].all(feat), self.nets[prefix + "critic"].out(feat)
+        return self.nets[prefix + "coll_head"].all(feat), self.alone_values(prefix, x, feat)
+
+    def alone_values(self, prefix: str, x: torch.Tensor, feat: torch.Tensor) -> torch.Tensor:
+        """Q_alone (B, T, N, A) for inputs x (B, T, N, I) whose Q_coll trunk features are feat (a GRU
+        needs the whole sequence in x)."""
+        if self.cfg.avgm.alone_net == "separate":
+            return self.nets[prefix + "alone"](x)[0]
+        return self.nets[prefix + "critic"].out(feat)
 
     def attend(self, x, idx, valid, relative) -> Attended:
         """The encoder's attention for agents' inputs x (B, T, N, I) over their chosen neighbours."""
@@ -237,7 +252,7 @@ class AVGMLearner(Learner):
         obs = obs.to(self.device)
         x = self.agent_inputs(obs).unsqueeze(1)  # (E, 1, N, I)
         feat, _ = self.nets["critic"].features(x)
-        lazy = self.lazy(self.nets["critic"].out(feat))
+        lazy = self.lazy(self.alone_values("", x, feat))
         if visible is None or relative is None or c.z_search == "usage":
             phi, z_star = greedy_marginal(self.nets["coll_head"].all(feat), lazy, self.allowed(), by=c.z_star)
         else:
@@ -271,7 +286,7 @@ class AVGMLearner(Learner):
 
         # critic: Q_c -> QMIX -> TD (Eq. 6, 7); z enters without gradient
         feat, _ = self.nets["critic"].features(x[:, :-1])  # (B, T, N, F)
-        alone_t = self.nets["critic"].out(feat)  # (B, T, N, A)
+        alone_t = self.alone_values("", x[:, :-1], feat)  # (B, T, N, A)
         q_alone = self.gather(alone_t, a)
         # z enters without gradient (the reference code) unless the critic also trains the encoder
         q_coll = self.gather(self.nets["coll_head"](feat, z_st if c.critic_trains_encoder else z_idx), a)
@@ -286,8 +301,8 @@ class AVGMLearner(Learner):
                 a_next = greedy_next
             z_next = self.code(encoder.logits(att[:, 1:].detach(), neighbour_actions(idx[:, 1:], a_next)))
             t_feat, _ = self.nets["target_critic"].features(x)  # whole sequence: a GRU needs it
+            t_alone_max = self.alone_values("target_", x, t_feat)[:, 1:].amax(-1)  # (B, T, N)
             t_feat = t_feat[:, 1:]
-            t_alone_max = self.nets["target_critic"].out(t_feat).amax(-1)  # (B, T, N)
             t_coll_max = self.nets["target_coll_head"](t_feat, z_next).amax(-1)
             next_c = torch.where(team[:, 1:], t_coll_max, t_alone_max)
             y = self.td_target(batch, self.nets["target_mixer"](next_c, batch.state[:, 1:]))
