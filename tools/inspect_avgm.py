@@ -47,7 +47,7 @@ def main() -> None:
             coll, alone = learner.critic_values("", x)
             q_p, _ = learner.nets["policy"](x)
             idx, valid, _ = select_neighbours(vis, rel, learner.cfg.avgm.max_neighbours)
-            lazy = alone.argmax(-1)
+            lazy = learner.lazy(alone)
             sets = candidate_actions(neighbour_actions(idx, lazy), len(names))[0, 0]  # (N, C, K)
             emitted = learner.candidate_categories(learner.attend(x, idx, valid, rel), idx, lazy)[0, 0]
             z_star = learner.explain(o, None, visible=vis[:, 0], relative=rel[:, 0])["z"][0]

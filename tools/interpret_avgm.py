@@ -69,7 +69,7 @@ def analyse(env, learner):
                     zmap[i, b1, b2] = int(logits.argmax(-1))
                     codes[(i, b1, b2)] = learner.code(logits)
         phi = {}
-        lazy = alone[0, 0].argmax(-1)
+        lazy = learner.lazy(alone[0, 0])
         for i in range(n):
             others = [j for j in range(n) if j != i]
             for cond in CONDITIONS:  # both others lift; the nearer-indexed one lifts, the other stays; both stay
