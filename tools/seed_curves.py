@@ -1,0 +1,74 @@
+"""One panel per seed, one line per folder: the greedy-evaluation return per agent of runs that differ in
+one option, seed by seed (where seeds disagree more than options do, a mean hides it).
+
+    .venv/bin/python tools/seed_curves.py results/grid/runs_330k_policy_all_eps231k \
+        results/grid/runs_330k_policy_all_alone_separate --png results/grid/grid_lift_options_by_seed.png
+
+Each folder holds run directories (``avgm-arms train --out``) whose config.yaml gives the seed; a line
+is labelled with the folder's name, or with --labels.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import yaml
+
+
+def runs_by_seed(folder: Path) -> dict[int, tuple[list[float], list[float]]]:
+    """{seed: (env_steps, eval_return_per_agent)} for the run directories under folder."""
+    out = {}
+    for cfg in sorted(folder.rglob("config.yaml")):
+        metrics = cfg.parent / "metrics.csv"
+        if not metrics.is_file():
+            continue
+        rows = list(csv.DictReader(metrics.open()))
+        seed = int(yaml.safe_load(cfg.read_text())["seed"])
+        out[seed] = ([float(r["env_steps"]) for r in rows], [float(r["eval_return_per_agent"]) for r in rows])
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("folders", nargs="+", type=Path)
+    ap.add_argument("--labels", nargs="+", help="one per folder (default: the folder names)")
+    ap.add_argument("--png", type=Path, required=True)
+    ap.add_argument("--target", type=float, help="draw this return as a dashed line")
+    args = ap.parse_args(argv)
+    labels = args.labels or [f.name for f in args.folders]
+    if len(labels) != len(args.folders):
+        ap.error(f"--labels: {len(labels)} given for {len(args.folders)} folders")
+    data = [runs_by_seed(f) for f in args.folders]
+    seeds = sorted(set().union(*data))
+    if not seeds:
+        ap.error("no run directories (config.yaml + metrics.csv) under the folders")
+    fig, axes = plt.subplots(1, len(seeds), figsize=(4.2 * len(seeds), 3.4), sharey=True, squeeze=False)
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for ax, seed in zip(axes[0], seeds):
+        for k, (runs, label) in enumerate(zip(data, labels)):  # one colour per folder in every panel
+            if seed in runs:
+                steps, ret = runs[seed]
+                ax.plot([x / 1000 for x in steps], ret, label=label, lw=1.2, c=colours[k % len(colours)])
+        if args.target is not None:
+            ax.axhline(args.target, ls="--", c="grey", lw=0.8)
+        ax.set_title(f"seed {seed}")
+        ax.set_xlabel("env steps (thousands)")
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("greedy return per agent")
+    handles = {h.get_label(): h for ax in axes[0] for h in ax.get_lines() if not h.get_label().startswith("_")}
+    fig.legend(handles.values(), handles.keys(), fontsize=8, loc="lower center", ncol=min(len(handles), 3))
+    fig.tight_layout(rect=(0, 0.06 * (1 + (len(handles) - 1) // 3), 1, 1))
+    args.png.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(args.png, dpi=110)
+    print(args.png)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
