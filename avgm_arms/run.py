@@ -72,6 +72,11 @@ class RunConfig(StrictModel):
         return self._env_model
 
 
+# options added with a default other than the behaviour before them: (section, key) -> that behaviour,
+# for reading the config.yaml of runs written before the option existed
+LEGACY_VALUES = {("avgm", "alone_net"): "shared"}
+
+
 def resolve_config(data: dict[str, Any]) -> RunConfig:
     """Validate a run config dict; the env section is validated and filled with its defaults."""
     if "algo" in data:
@@ -300,7 +305,12 @@ class RunDir:
         return self.path / "metrics.csv"
 
     def saved_config(self) -> dict[str, Any]:
-        return load_yaml(self.config_path)
+        """The run's config.yaml; an option the run's code did not have yet gets the value that code used."""
+        data = load_yaml(self.config_path)
+        for (section, key), value in LEGACY_VALUES.items():
+            if isinstance(data.get(section), dict) and key not in data[section]:
+                data[section][key] = value
+        return data
 
     def write_config(self, cfg: RunConfig) -> None:
         data = cfg.model_dump()

@@ -217,18 +217,23 @@ def test_critic_sees_the_argmax_category(sample_z):
     assert sampled.equal(z_idx) != sample_z  # samples differ from the argmax on some rows
 
 
-def test_avgm_uses_q_alone_without_neighbours():
-    """Eq. 7: with nobody visible the TD prediction is Q_alone; Q_coll gets no gradient."""
+@pytest.mark.parametrize("alone_net", ["separate", "shared"])
+def test_avgm_uses_q_alone_without_neighbours(alone_net):
+    """Eq. 7: with nobody visible the TD prediction is Q_alone; Q_coll gets no gradient. Q_alone is
+    its own network (the paper's theta_2) or, shared, the trunk's own head."""
     inf = info(n=2)
-    learner = AVGMLearner(inf, run_cfg())
+    learner = AVGMLearner(inf, run_cfg(avgm={"alone_net": alone_net}))
     batch = random_batch(inf, visible=torch.zeros(4, 6, 2, 2, dtype=torch.bool))
     learner.update(batch)
     state = learner.optimisers["critic"].state
+    alone = learner.nets["alone" if alone_net == "separate" else "critic"]
     # the gradient of the last update reached only the Q_alone outputs
     assert state[learner.nets["coll_head"].out.weight]["square_avg"].abs().max() == 0
-    assert state[learner.nets["critic"].out.weight]["square_avg"].abs().max() > 0
+    assert state[alone.out.weight]["square_avg"].abs().max() > 0
+    if alone_net == "separate":  # and not the trunk of Q_coll
+        assert state[learner.nets["critic"].fc_in.weight]["square_avg"].abs().max() == 0
     # with everyone visible the Q_coll outputs learn too
-    learner2 = AVGMLearner(inf, run_cfg())
+    learner2 = AVGMLearner(inf, run_cfg(avgm={"alone_net": alone_net}))
     learner2.update(random_batch(inf, visible=torch.ones(4, 6, 2, 2, dtype=torch.bool)))
     state2 = learner2.optimisers["critic"].state
     assert state2[learner2.nets["coll_head"].out.weight]["square_avg"].abs().max() > 0
@@ -329,9 +334,10 @@ def test_alone_td_adds_the_independent_q_alone_loss_on_its_rows():
     def critic_step(mode):
         torch.manual_seed(0)
         lrn = AVGMLearner(inf, run_cfg(avgm={"alone_td": mode, "z_dim": 6}, train={"grad_norm_clip": 1e9}))
-        before = [p.detach().clone() for p in lrn.nets["critic"].parameters()]
+        params = [p for group in lrn.optimisers["critic"].param_groups for p in group["params"]]
+        before = [p.detach().clone() for p in params]
         lrn.update(batch)
-        return torch.cat([(p.detach() - b).flatten() for p, b in zip(lrn.nets["critic"].parameters(), before)])
+        return torch.cat([(p.detach() - b).flatten() for p, b in zip(params, before)])
 
     off, team, every = critic_step("off"), critic_step("team"), critic_step("all")
     assert not torch.allclose(off, team) and not torch.allclose(team, every) and not torch.allclose(off, every)

@@ -245,3 +245,20 @@ def test_a_gpu_update_matches_the_cpu_update(algo):
         torch.testing.assert_close(q.cpu(), p, rtol=1e-4, atol=1e-5, msg=name)
     obs = torch.from_numpy(batch.obs[:, 0].numpy())
     assert torch.equal(cpu.act(obs, None, 0.0, None)[0], gpu.act(obs, None, 0.0, None)[0])
+
+
+def test_a_run_written_before_an_option_existed_is_read_with_the_behaviour_it_ran_with(tmp_path):
+    """avgm.alone_net came with the default separate; a config.yaml without it ran with the shared trunk,
+    and eval / record / --resume must build that network, not today's default."""
+    import yaml
+
+    from avgm_arms.run import RunDir, resolve_config
+
+    assert load_config(None, ["algo=avgm", "env.task=matrix"]).avgm.alone_net == "separate"
+    data = load_config(None, ["algo=avgm", "env.task=matrix"]).model_dump()
+    del data["avgm"]["alone_net"]
+    (tmp_path / "config.yaml").write_text(yaml.safe_dump(data))
+    assert resolve_config(RunDir.open(tmp_path, "eval").saved_config()).avgm.alone_net == "shared"
+    data["avgm"]["alone_net"] = "separate"  # a run that recorded it keeps it
+    (tmp_path / "config.yaml").write_text(yaml.safe_dump(data))
+    assert resolve_config(RunDir.open(tmp_path, "eval").saved_config()).avgm.alone_net == "separate"

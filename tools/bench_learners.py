@@ -115,7 +115,7 @@ def time_components(n: int, b: int, t: int, repeats: int) -> dict[str, float]:
         with torch.no_grad():
             avgm.nets["coll_head"].all(feat)
         q_coll = avgm.gather(avgm.nets["coll_head"](feat, torch.zeros_like(a)), a)
-        (q_coll.sum() + avgm.nets["critic"].out(feat).sum()).backward()
+        (q_coll.sum() + avgm.alone_values("", x[:, :-1], feat).sum()).backward()
 
     def encoder():
         att = avgm.attend(x, idx, valid, batch.relative)

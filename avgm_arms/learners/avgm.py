@@ -1,9 +1,9 @@
 """AVGM: adaptive value decomposition with greedy marginal contribution (the paper's Method section).
 
 Networks (parameters shared across agents):
-  critic   one trunk with two heads: Q_alone(tau_i, a) (``critic``) and Q_coll(tau_i, z, a)
-           (``coll_head``: z is an input of one shared network; every category at once for the
-           z* search); ``alone_net=separate`` gives Q_alone its own network (``alone``, the paper's)
+  critic   Q_coll(tau_i, z, a): a trunk (``critic``) and ``coll_head`` (z is an input of one shared
+           network; every category at once for the z* search); Q_alone(tau_i, a) its own network
+           (``alone``; ``alone_net=shared``: the trunk's own head)
   mixer    QMIX mixer over Q_c (Eq. 7: Q_coll at the encoder's z_i when M_i > 0, else Q_alone)
   policy   Q_p(tau_i, a), the only network used to act (decentralised execution)
   encoder  attention over the neighbours' (relative features, actions) -> z_i, trained with the
@@ -18,7 +18,8 @@ Losses per update (three RMSprop optimisers: critic + mixer, policy, encoder + r
        z' from the replayed next actions (the reference code; the paper's max over u_{t+1} is
        not defined once u is replaced by categories)
        (+ with ``alone_td=team``, an option: an independent TD loss on Q_alone where M_i > 0)
-  L_p  (Q_p(tau, a) - phi*(tau, a))^2 where M_i > 0, (Q_p - Q_alone)^2 where M_i = 0  (Eq. 11)
+  L_p  (Q_p(tau, a) - phi*(tau, a))^2 where M_i > 0, (Q_p - Q_alone)^2 where M_i = 0  (Eq. 11),
+       on every action (``policy_actions=taken``: on the taken one, the paper)
        phi*(a) = Q_coll(z*, a) - Q_coll(z*, a_l), (z*, a*) = argmax_{z, a} Q_coll    (Eq. 10)
        z* searched over the categories (codes) of candidate neighbour actions (:func:`candidate_actions`:
        all lazy, and "the m nearest take b, the rest lazy" for every b and m) and the replayed one
@@ -56,7 +57,8 @@ class AVGMConfig(StrictModel):
         "replayed", description="z' in the TD target from the replayed next actions (reference code) "
         "or from the others' greedy Q_p actions")
     policy_actions: Literal["taken", "all"] = Field(
-        "taken", description="Eq. 11 on the taken action (paper) or on every action")
+        "all", description="Eq. 11 on the taken action (the paper) or on every action (default: measured, "
+        "grid lift better on every seed, no change elsewhere; README deviations table)")
     z_search: Literal["candidates", "usage"] = Field(
         "candidates", description="categories z* may take: those the encoder emits for this "
         "observation for the candidate neighbour actions (all lazy; the m nearest take b, the rest "
@@ -102,10 +104,10 @@ class AVGMConfig(StrictModel):
         "task's declared action that cannot lead to cooperation (stay, idle: the paper's definition of a_l). "
         "Where agents always see each other Q_alone is never trained (M_i = 0 never holds) and its argmax is "
         "whatever the shared trunk makes of it, a cooperative action in some seeds (``lazy_is_coop``)")
-    alone_net: Literal["shared", "separate"] = Field(
-        "shared", description="Q_alone as a second head on Q_coll's trunk (shared) or its own network (separate: "
-        "the paper's theta_2 beside Q_coll's theta_1, and the authors' code). Shared is not the paper's and its "
-        "effect is not measured on its own (README deviations table)")
+    alone_net: Literal["separate", "shared"] = Field(
+        "separate", description="Q_alone as its own network (separate: the paper's theta_2 beside Q_coll's "
+        "theta_1, and the authors' code) or as a second head on Q_coll's trunk (shared; runs written before "
+        "this option existed used it)")
     z_usage_decay: float = Field(0.99, gt=0, lt=1, description="EMA decay of category usage")
     z_min_usage: float = Field(1e-3, ge=0, description="categories used less are left out of z*")
 
