@@ -1,0 +1,117 @@
+algo: avgm
+seed: 0
+env_steps: 48000
+env:
+  task: colift
+  layout: ring
+  n_arms: 4
+  min_lifters: 3
+  reward: 1.0
+  penalty: 0.3
+  target_height: 0.1
+  max_tilt_deg: 10.0
+  max_steps: 25
+  substeps: 500
+  timestep: 0.004
+  lift_force: 20.0
+  weight_margin: 0.5
+  press_force: 1.0
+  view_radius: null
+  max_neighbours: 3
+  init_noise: 0.01
+  seed: null
+train:
+  n_envs: 4
+  batch_size: 32
+  buffer_size: 2000
+  updates_per_collect: 4
+  learning_starts: 32
+  lr: 0.0005
+  optimizer: rmsprop
+  rmsprop_alpha: 0.99
+  optim_eps: 1.0e-05
+  gamma: 0.9
+  epsilon_start: 1.0
+  epsilon_finish: 0.05
+  epsilon_anneal_steps: 32000
+  target_update_interval: 50
+  grad_norm_clip: 10.0
+  double_q: true
+  eval_interval: 2000
+  eval_episodes: 16
+  checkpoint_interval: 8000
+  save_buffer: true
+  record_every: 0
+  progress: false
+  physics_threads: 1
+  env_workers: 0
+  device: cpu
+  torch_threads: 1
+model:
+  hidden: 64
+  rnn: false
+  agent_id: false
+  mixer_embed: 32
+  hypernet_embed: 64
+avgm:
+  credit: greedy
+  z_dim: 32
+  neighbours: visible
+  max_neighbours: 4
+  encoder_embed: 32
+  target_z: replayed
+  policy_actions: all
+  z_search: candidates
+  z_star: value
+  sample_z: false
+  alone_td: 'off'
+  coll_td: false
+  encoder_target: sum
+  critic_trains_encoder: false
+  encoder_pool: sigmoid
+  mixer: qmix
+  encoder_output: continuous
+  lazy_action: alone
+  alone_net: separate
+  z_usage_decay: 0.99
+  z_min_usage: 0.001
+wqmix:
+  alpha: 0.1
+  central_embed: 256
+  central_loss: 1.0
+qplex:
+  n_heads: 4
+provenance:
+  commit: 46daf51dc688d134a43a7c6088ea06daed5fbf2f
+  dirty: false
+  python: 3.11.7
+  versions:
+    avgm-arms: 0.1.0
+    torch: 2.13.0+cpu
+    numpy: 2.4.6
+    mujoco: 4.0.1
+    magent2: 0.3.4
+    pettingzoo: 1.28.0
+    gymnasium: 1.4.0
+    rerun-sdk: 0.46.1
+  cpu_count: 2
+  device: cpu
+  torch_threads: 1
+  platform: Linux-6.18.44-fc-v1782-x86_64-with-glibc2.36
+  started: 2026-12-15T17:45:07+0000
+  argv:
+  - /work/bgtree2/avgm_arms/cli.py
+  - train
+  - configs/colift_4arms.yaml
+  - algo=avgm
+  - seed=0
+  - env_steps=48000
+  - train.epsilon_anneal_steps=32000
+  - train.checkpoint_interval=8000
+  - train.progress=false
+  - train.env_workers=0
+  - train.physics_threads=1
+  - avgm.alone_net=separate
+  - avgm.policy_actions=all
+  - --out
+  - /work/main/results/colift_avgm_v3/4arms_48k_alone_separate_all/runs/avgm__0
