@@ -103,7 +103,8 @@ class AVGMConfig(StrictModel):
         "alone", description="a_l, the lazy action of Eq. 8: argmax Q_alone (Eq. 9, the paper's practice) or the "
         "task's declared action that cannot lead to cooperation (stay, idle: the paper's definition of a_l). "
         "Where agents always see each other Q_alone is never trained (M_i = 0 never holds) and its argmax is "
-        "whatever the shared trunk makes of it, a cooperative action in some seeds (``lazy_is_coop``)")
+        "that of an untrained network, a cooperative action in some seeds (``lazy_is_coop``); measured: "
+        "declared did not help those seeds (README deviations table)")
     alone_net: Literal["separate", "shared"] = Field(
         "separate", description="Q_alone as its own network (separate: the paper's theta_2 beside Q_coll's "
         "theta_1, and the authors' code) or as a second head on Q_coll's trunk (shared; runs written before "
