@@ -11,27 +11,19 @@ is labelled with the folder's name, or with --labels.
 from __future__ import annotations
 
 import argparse
-import csv
 from pathlib import Path
 
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
-import yaml
+from compare_runs import find_runs, load_run  # tools/ is on the path of a script run from it
 
 
 def runs_by_seed(folder: Path) -> dict[int, tuple[list[float], list[float]]]:
     """{seed: (env_steps, eval_return_per_agent)} for the run directories under folder."""
-    out = {}
-    for cfg in sorted(folder.rglob("config.yaml")):
-        metrics = cfg.parent / "metrics.csv"
-        if not metrics.is_file():
-            continue
-        rows = list(csv.DictReader(metrics.open()))
-        seed = int(yaml.safe_load(cfg.read_text())["seed"])
-        out[seed] = ([float(r["env_steps"]) for r in rows], [float(r["eval_return_per_agent"]) for r in rows])
-    return out
+    runs = (load_run(path) for path in find_runs([folder]))
+    return {r.seed: (list(r.steps), list(r.columns["eval_return_per_agent"])) for r in runs if r is not None}
 
 
 def main(argv: list[str] | None = None) -> int:
