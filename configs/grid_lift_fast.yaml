@@ -1,7 +1,7 @@
-# Grid lift with the schedule the results use (a third of the paper's budget): 330k env steps,
+# Grid lift with the schedule of the earlier results (a third of the paper's budget): 330k env steps,
 # epsilon 1.0 -> 0.05 over the first half, one update per collected episode on 16 episodes, a
 # replay of 1000 episodes, a target copy every 200 updates. The paper's own schedule is
-# configs/grid_lift_paper.yaml. tools/grid_sweep.py passes the same values for its runs.
+# configs/grid_lift_paper.yaml; configs/grid_lift_330k.yaml adds a second update per episode.
 #   avgm-arms train configs/grid_lift_fast.yaml [algo=qmix seed=1 env.penalty=0]
 algo: avgm
 seed: 0

@@ -110,7 +110,7 @@ def test_resume_takes_overrides_after_the_directory(tmp_path, capsys):
 def test_grid_sweep_checkpoints_during_the_run():
     from avgm_arms.run import load_config
 
-    for name in ("grid_lift_60k.yaml", "grid_lift_fast.yaml"):  # the grid sweep's presets (avgm-arms sweep)
+    for name in ("grid_lift_60k.yaml", "grid_lift_fast.yaml", "grid_lift_330k.yaml"):  # the grid presets (avgm-arms sweep)
         cfg = load_config(Path(__file__).resolve().parents[1] / "configs" / name)
         assert cfg.train.checkpoint_interval <= 30_000  # runs are 60k-330k steps long
 

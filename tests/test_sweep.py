@@ -134,6 +134,12 @@ def test_the_grid_sweep_presets_are_configs():
     assert short.train.model_dump(exclude={"epsilon_anneal_steps"}) == long.train.model_dump(
         exclude={"epsilon_anneal_steps"})
     assert short.env == long.env
+    # the 330k preset of the #10 results: the same task, epsilon over 70% of the run, two updates per episode
+    two = load_config(ROOT / "configs/grid_lift_330k.yaml")
+    assert two.env == long.env and two.env_steps == long.env_steps == 330_000
+    assert (two.train.epsilon_anneal_steps, two.train.updates_per_collect) == (231_000, 2 * two.train.n_envs)
+    assert two.train.model_dump(exclude={"epsilon_anneal_steps", "updates_per_collect"}) == long.train.model_dump(
+        exclude={"epsilon_anneal_steps", "updates_per_collect"})
 
 
 # -- compare_runs refuses runs of different commits ------------------------------------------------
