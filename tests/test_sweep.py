@@ -178,3 +178,20 @@ def test_compare_runs_names_runs_without_provenance(tmp_path, capsys):
     captured = capsys.readouterr()
     assert "1 of 2 runs record no commit" in captured.err
     assert "commit aaaaaaaaaa" in captured.out
+
+
+def test_seed_curves_takes_one_algorithm_of_a_folder(tmp_path):
+    """tools/seed_curves.py: FOLDER@ALGO draws only that algorithm's runs of a mixed folder."""
+    sys.path.insert(0, str(ROOT / "tools"))
+    import seed_curves
+
+    fake_run(tmp_path / "mixed" / "vdn", "vdn", "a" * 40)
+    fake_run(tmp_path / "mixed" / "qmix", "qmix", "a" * 40)
+    (tmp_path / "mixed" / "qmix" / "metrics.csv").write_text(
+        "env_steps,eval_return_per_agent,eval_success_rate,eval_lone_lift_rate,wall_time\n100,0.9,1.0,0.0,3.0\n")
+    folder = str(tmp_path / "mixed")
+    assert seed_curves.runs_by_seed(folder + "@qmix") == {0: ([100], [0.9])}
+    assert seed_curves.runs_by_seed(folder + "@vdn") == {0: ([100], [0.5])}
+    assert seed_curves.runs_by_seed(folder + "@iql") == {}
+    png = tmp_path / "s.png"
+    assert seed_curves.main([folder + "@vdn", folder + "@qmix", "--png", str(png)]) == 0 and png.is_file()

@@ -4,8 +4,9 @@ one option, seed by seed (where seeds disagree more than options do, a mean hide
     .venv/bin/python tools/seed_curves.py results/grid/runs_330k_policy_all_eps231k \
         results/grid/runs_330k_policy_all_alone_separate --png results/grid/grid_lift_options_by_seed.png
 
-Each folder holds run directories (``avgm-arms train --out``) whose config.yaml gives the seed; a line
-is labelled with the folder's name, or with --labels.
+Each folder holds run directories (``avgm-arms train --out``) whose config.yaml gives the seed and the
+algorithm; ``FOLDER@ALGO`` takes only that algorithm's runs (a folder of several algorithms). A line is
+labelled with the argument, or with --labels.
 """
 
 from __future__ import annotations
@@ -20,20 +21,22 @@ import matplotlib.pyplot as plt
 from compare_runs import find_runs, load_run  # tools/ is on the path of a script run from it
 
 
-def runs_by_seed(folder: Path) -> dict[int, tuple[list[float], list[float]]]:
-    """{seed: (env_steps, eval_return_per_agent)} for the run directories under folder."""
-    runs = (load_run(path) for path in find_runs([folder]))
-    return {r.seed: (list(r.steps), list(r.columns["eval_return_per_agent"])) for r in runs if r is not None}
+def runs_by_seed(spec: str) -> dict[int, tuple[list[float], list[float]]]:
+    """{seed: (env_steps, eval_return_per_agent)} for the run directories under FOLDER[@ALGO]."""
+    folder, _, algo = spec.partition("@")
+    runs = (load_run(path) for path in find_runs([Path(folder)]))
+    return {r.seed: (list(r.steps), list(r.columns["eval_return_per_agent"]))
+            for r in runs if r is not None and algo in ("", r.algo)}
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("folders", nargs="+", type=Path)
+    ap.add_argument("folders", nargs="+", metavar="FOLDER[@ALGO]")
     ap.add_argument("--labels", nargs="+", help="one per folder (default: the folder names)")
     ap.add_argument("--png", type=Path, required=True)
     ap.add_argument("--target", type=float, help="draw this return as a dashed line")
     args = ap.parse_args(argv)
-    labels = args.labels or [f.name for f in args.folders]
+    labels = args.labels or [Path(f).name for f in args.folders]
     if len(labels) != len(args.folders):
         ap.error(f"--labels: {len(labels)} given for {len(args.folders)} folders")
     data = [runs_by_seed(f) for f in args.folders]
