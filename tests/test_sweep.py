@@ -197,7 +197,7 @@ def test_seed_curves_takes_one_algorithm_of_a_folder(tmp_path):
     assert seed_curves.main([folder + "@vdn", folder + "@qmix", "--png", str(png)]) == 0 and png.is_file()
 
 
-def test_final_eval_re_evaluates_every_checkpoint(tmp_path):
+def test_final_eval_re_evaluates_every_checkpoint(tmp_path, monkeypatch):
     """tools/final_eval.py: one row per run under a folder, the checkpoint evaluated on --episodes;
     a run without a checkpoint is named, not skipped."""
     sys.path.insert(0, str(ROOT / "tools"))
@@ -206,7 +206,11 @@ def test_final_eval_re_evaluates_every_checkpoint(tmp_path):
     train(MATRIX, TINY, out=tmp_path / "runs" / "trained")
     fake_run(tmp_path / "runs" / "no_ckpt", "vdn", "a" * 40)
     md = tmp_path / "t.md"
+    asked = []
+    real = final_eval.evaluate_dir
+    monkeypatch.setattr(final_eval, "evaluate_dir", lambda d, n, o: asked.append(n) or real(d, n, o))
     assert final_eval.main([str(tmp_path / "runs"), "--episodes", "4", "--md", str(md)]) == 0
+    assert asked == [4]  # the checkpoint on --episodes, not the run's own eval_episodes
     rows = md.read_text().splitlines()[2:]
     assert len(rows) == 2 and "not evaluated (no checkpoint)" in rows[0] and "| vdn |" in rows[0]
     cells = [c.strip() for c in rows[1].split("|")[1:-1]]
