@@ -195,6 +195,10 @@ def test_seed_curves_takes_one_algorithm_of_a_folder(tmp_path):
     assert seed_curves.runs_by_seed(folder + "@iql") == {}
     png = tmp_path / "s.png"
     assert seed_curves.main([folder + "@vdn", folder + "@qmix", "--png", str(png)]) == 0 and png.is_file()
+    assert seed_curves.runs_by_seed(folder + "@qmix", "eval_success_rate") == {0: ([100], [1.0])}
+    with pytest.raises(SystemExit) as bad:  # argparse's exit 2, naming the valid columns
+        seed_curves.main([folder, "--column", "eval_retrun", "--png", str(png)])
+    assert bad.value.code == 2
 
 
 def test_final_eval_re_evaluates_every_checkpoint(tmp_path, monkeypatch):

@@ -1,5 +1,6 @@
-"""One panel per seed, one line per folder: the greedy-evaluation return per agent of runs that differ in
-one option, seed by seed (where seeds disagree more than options do, a mean hides it).
+"""One panel per seed, one line per folder: the greedy-evaluation return per agent (or another
+metrics.csv column, --column) of runs that differ in one option, seed by seed (where seeds disagree
+more than options do, a mean hides it).
 
     .venv/bin/python tools/seed_curves.py results/grid/runs_330k_policy_all_eps231k \
         results/grid/runs_330k_policy_all_alone_separate --png results/grid/grid_lift_options_by_seed.png
@@ -21,12 +22,16 @@ import matplotlib.pyplot as plt
 from compare_runs import find_runs, load_run  # tools/ is on the path of a script run from it
 
 
-def runs_by_seed(spec: str) -> dict[int, tuple[list[float], list[float]]]:
-    """{seed: (env_steps, eval_return_per_agent)} for the run directories under FOLDER[@ALGO]."""
+def runs_by_seed(spec: str, column: str = "eval_return_per_agent") -> dict[int, tuple[list[float], list[float]]]:
+    """{seed: (env_steps, column)} for the run directories under FOLDER[@ALGO]; a column that a run's
+    metrics.csv lacks is a ValueError naming the columns it has."""
     folder, _, algo = spec.partition("@")
-    runs = (load_run(path) for path in find_runs([Path(folder)]))
-    return {r.seed: (list(r.steps), list(r.columns["eval_return_per_agent"]))
-            for r in runs if r is not None and algo in ("", r.algo)}
+    runs = [r for r in (load_run(path) for path in find_runs([Path(folder)])) if r is not None and algo in ("", r.algo)]
+    for r in runs:
+        if column not in r.columns:
+            raise ValueError(f"--column: '{column}' is not a numeric column of {r.path / 'metrics.csv'}; "
+                             f"valid: {', '.join(sorted(r.columns))}")
+    return {r.seed: (list(r.steps), list(r.columns[column])) for r in runs}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -34,12 +39,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("folders", nargs="+", metavar="FOLDER[@ALGO]")
     ap.add_argument("--labels", nargs="+", help="one per folder (default: the folder names)")
     ap.add_argument("--png", type=Path, required=True)
-    ap.add_argument("--target", type=float, help="draw this return as a dashed line")
+    ap.add_argument("--target", type=float, help="draw this value as a dashed line")
+    ap.add_argument("--column", default="eval_return_per_agent",
+                    help="the metrics.csv column to draw (e.g. eval_lone_lift_rate)")
     args = ap.parse_args(argv)
     labels = args.labels or [Path(f).name for f in args.folders]
     if len(labels) != len(args.folders):
         ap.error(f"--labels: {len(labels)} given for {len(args.folders)} folders")
-    data = [runs_by_seed(f) for f in args.folders]
+    try:
+        data = [runs_by_seed(f, args.column) for f in args.folders]
+    except ValueError as e:
+        ap.error(str(e))
     seeds = sorted(set().union(*data))
     if not seeds:
         ap.error("no run directories (config.yaml + metrics.csv) under the folders")
@@ -55,7 +65,7 @@ def main(argv: list[str] | None = None) -> int:
         ax.set_title(f"seed {seed}")
         ax.set_xlabel("env steps (thousands)")
         ax.grid(alpha=0.3)
-    axes[0][0].set_ylabel("greedy return per agent")
+    axes[0][0].set_ylabel("greedy return per agent" if args.column == "eval_return_per_agent" else args.column)
     handles = {h.get_label(): h for ax in axes[0] for h in ax.get_lines() if not h.get_label().startswith("_")}
     fig.legend(handles.values(), handles.keys(), fontsize=8, loc="lower center", ncol=min(len(handles), 3))
     fig.tight_layout(rect=(0, 0.06 * (1 + (len(handles) - 1) // 3), 1, 1))
