@@ -251,6 +251,32 @@ def test_greedy_marginal_pivotal_case():
     assert int(z_h) == 2 and phi_h[0] < phi[0]
 
 
+def test_replayed_category_wins_near_ties():
+    """``avgm.replayed_tie``: grid lift's third agent. Candidate 0: a neighbour joins it on a second
+    cargo (attack worth R, but the neighbour is busy); the replayed one (last): the pair lifts and
+    joining it (action 0 here too: a third attacker is free) or staying is worth the same R less noise.
+    The plain argmax (tie 0) takes candidate 0; within the tie the replayed category is z*, and there
+    attacking the second cargo (action 1) is the lone attack, worth P less than staying (action 2)."""
+    from avgm_arms.modules.avgm import greedy_over_candidates
+
+    r, p = 1.0, 0.3
+    q_cand = torch.tensor([[[r, r + 0.05, 0.0],          # optimistic: a neighbour attacks my second cargo
+                            [r, r - p, r]]])             # replayed: the pair lifts the first cargo
+    cand, lazy = torch.tensor([[3, 7]]), torch.tensor([2])
+    phi, z = greedy_over_candidates(q_cand, cand, lazy)
+    assert int(z) == 3
+    torch.testing.assert_close(phi, torch.tensor([[r, r + 0.05, 0.0]]))
+    phi, z = greedy_over_candidates(q_cand, cand, lazy, last_tie=0.1)
+    assert int(z) == 7
+    torch.testing.assert_close(phi, torch.tensor([[0.0, -p, 0.0]]))
+    phi, z = greedy_over_candidates(q_cand, cand, lazy, last_tie=0.04)  # 0.05 apart: outside the tie
+    assert int(z) == 3
+    # codes (continuous encoder output): the same pick, z* the replayed code
+    codes = torch.tensor([[[1.0, 0.0], [0.0, 1.0]]])
+    phi, z = greedy_over_candidates(q_cand, codes, lazy, last_tie=0.1)
+    torch.testing.assert_close(z, torch.tensor([[0.0, 1.0]]))
+
+
 @pytest.mark.parametrize("visible_all,z_search,output,mixer", [
     (True, "usage", "categorical", "qmix"), (False, "usage", "categorical", "qmix"),
     (True, "candidates", "categorical", "qmix"), (False, "candidates", "categorical", "qmix"),

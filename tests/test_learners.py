@@ -248,6 +248,22 @@ def test_avgm_ablations_run(credit, neighbours):
     assert all(torch.isfinite(torch.tensor(v)) for v in stats.values())
 
 
+def test_replayed_tie_reaches_the_policy_target():
+    """With an unbounded ``avgm.replayed_tie`` the policy target is phi at the replayed category, i.e.
+    ``credit=actual``; with 0 it is the greedy search's (the learner passes the option through)."""
+    inf = info()
+    batch = random_batch(inf, visible=torch.ones(4, 6, 3, 3, dtype=torch.bool))
+    losses = {}
+    for name, opts in {"actual": {"credit": "actual"}, "tie": {"replayed_tie": 1e9}, "greedy": {}}.items():
+        torch.manual_seed(0)
+        learner = AVGMLearner(inf, run_cfg(avgm=opts))
+        losses[name] = learner.update(batch)["policy_loss"]
+    assert losses["tie"] == pytest.approx(losses["actual"], rel=1e-6)
+    assert losses["greedy"] != pytest.approx(losses["actual"], rel=1e-3)
+    with pytest.raises(ValueError, match="replayed_tie needs"):
+        run_cfg(avgm={"replayed_tie": 0.1, "credit": "actual"})
+
+
 def search_inputs(learner, inf):
     """A batch where everyone sees everyone, its agents' inputs x, relative features, neighbours
     (idx, valid) and random lazy actions (B, T, N) for the z* search."""

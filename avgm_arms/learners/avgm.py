@@ -23,6 +23,7 @@ Losses per update (three RMSprop optimisers: critic + mixer, policy, encoder + r
        phi*(a) = Q_coll(z*, a) - Q_coll(z*, a_l), (z*, a*) = argmax_{z, a} Q_coll    (Eq. 10)
        z* searched over the categories (codes) of candidate neighbour actions (:func:`candidate_actions`:
        all lazy, and "the m nearest take b, the rest lazy" for every b and m) and the replayed one
+       (``replayed_tie``, an option: the replayed one wins near-ties)
 
 Ablations (``avgm`` config section): ``credit`` greedy | actual (phi with the replayed z) | none
 (Q_coll(z*, a) directly), ``z_dim``, ``neighbours`` visible | all | half_visible.
@@ -109,6 +110,12 @@ class AVGMConfig(StrictModel):
         "separate", description="Q_alone as its own network (separate: the paper's theta_2 beside Q_coll's "
         "theta_1, and the authors' code) or as a second head on Q_coll's trunk (shared; runs written before "
         "this option existed used it)")
+    replayed_tie: float = Field(
+        0.0, ge=0, description="in the policy target's z* search, take the replayed category (what the others "
+        "did) whenever its best Q_coll is within this of the best candidate's (0: the plain argmax of Eq. 10, "
+        "the paper). Where several joint actions of the others are equally good for agent i, e.g. a third "
+        "agent on grid lift that could join the pair already lifting or start a second lift with one of "
+        "them, the argmax picks one by noise, and the optimistic one costs P (README deviations table)")
     z_usage_decay: float = Field(0.99, gt=0, lt=1, description="EMA decay of category usage")
     z_min_usage: float = Field(1e-3, ge=0, description="categories used less are left out of z*")
 
@@ -117,6 +124,9 @@ class AVGMConfig(StrictModel):
     def _continuous_needs_candidates(self):
         if self.encoder_output == "continuous" and self.z_search == "usage":
             raise ValueError("encoder_output 'continuous' needs z_search 'candidates' (a code has no usage count)")
+        if self.replayed_tie > 0 and (self.z_search != "candidates" or self.credit == "actual"):
+            raise ValueError("replayed_tie needs z_search 'candidates' and credit 'greedy' or 'none' (it picks among the "
+                             "candidates of the greedy search)")
         if self.encoder_output == "continuous" and self.sample_z:
             raise ValueError("sample_z samples a category: it needs encoder_output 'categorical'")
         return self
@@ -238,7 +248,8 @@ class AVGMLearner(Learner):
         if self.cfg.avgm.z_search == "usage":
             return greedy_marginal(head.all(feat), lazy, self.allowed(), by=by)
         cand = self.candidate_categories(att, idx, lazy, z_replayed)
-        return greedy_over_candidates(head.at(feat, cand), cand, lazy, by)
+        tie = self.cfg.avgm.replayed_tie if z_replayed is not None else 0.0
+        return greedy_over_candidates(head.at(feat, cand), cand, lazy, by, last_tie=tie)
 
     @torch.no_grad()
     def explain(self, obs: torch.Tensor, hidden: torch.Tensor | None, visible: torch.Tensor | None = None,

@@ -273,12 +273,20 @@ def greedy_marginal(q_coll: torch.Tensor, lazy: torch.Tensor, allowed: torch.Ten
     return greedy_over_candidates(q_cand, candidates, lazy, by)
 
 
-def greedy_over_candidates(q_cand: torch.Tensor, candidates: torch.Tensor, lazy: torch.Tensor, by: str = "value"):
+def greedy_over_candidates(q_cand: torch.Tensor, candidates: torch.Tensor, lazy: torch.Tensor, by: str = "value",
+                           last_tie: float = 0.0):
     """:func:`greedy_marginal` on the candidates' rows q_cand (..., C, A) = Q_coll(candidates, a);
-    candidates (..., C) category indices, or (..., C, Z) codes (then z* is a code (..., Z))."""
+    candidates (..., C) category indices, or (..., C, Z) codes (then z* is a code (..., Z)).
+
+    ``last_tie`` > 0: the last candidate (the learner puts the replayed category there) is z* whenever
+    its best score is within ``last_tie`` of the best candidate's (Eq. 10 leaves near-ties open)."""
     a = q_cand.shape[-1]
     score = marginal(q_cand, lazy.unsqueeze(-1).expand(q_cand.shape[:-1])) if by == "marginal" else q_cand
-    pick = score.amax(-1).argmax(-1, keepdim=True)  # (..., 1): max over a, then over z
+    best = score.amax(-1)  # (..., C): max over a
+    pick = best.argmax(-1, keepdim=True)  # (..., 1): then over z
+    if last_tie > 0:
+        last = best[..., -1:]
+        pick = torch.where(last >= best.gather(-1, pick) - last_tie, best.shape[-1] - 1, pick)
     if candidates.dim() == q_cand.dim():  # codes
         z_star = candidates.gather(-2, pick.unsqueeze(-1).expand(*pick.shape, candidates.shape[-1])).squeeze(-2)
     else:
