@@ -10,6 +10,7 @@ import time
 from contextlib import redirect_stdout
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
@@ -219,3 +220,43 @@ def test_final_eval_re_evaluates_every_checkpoint(tmp_path, monkeypatch):
     assert len(rows) == 2 and "not evaluated (no checkpoint)" in rows[0] and "| vdn |" in rows[0]
     cells = [c.strip() for c in rows[1].split("|")[1:-1]]
     assert cells[:3] == ["runs", "avgm", "0"] and 0.0 <= float(cells[5]) <= 1.0
+
+
+def test_lone_lifts_sorts_lone_attacks_and_counts_them_as_the_env(tmp_path, monkeypatch):
+    """tools/lone_lifts.py: a hand-placed grid lift step gives each kind of lone attack; over greedy
+    episodes of a (barely) trained run the tool's lone-attack rate is the training evaluation's."""
+    sys.path.insert(0, str(ROOT / "tools"))
+    import lone_lifts
+
+    from avgm_arms.envs import env_from_config
+    from avgm_arms.learners import AVGMLearner
+    from avgm_arms.run import env_config
+    from avgm_arms.train import evaluate_dir
+
+    env = env_from_config(env_config({"task": "grid_lift"}))
+    env.place([(1, 2), (2, 1), (4, 3)], [(2, 2), (4, 4), (1, 4)])
+
+    def aim(agent, cell):  # the action of agent that attacks cell
+        hits = [a for a in range(env.attack_base, len(env.offsets))
+                if tuple(env.pos[agent] + env.offsets[a]) == cell]
+        return hits[0]
+
+    # agent 0 attacks cargo (2, 2) that agent 1 stands next to; agent 1 attacks the wall above it;
+    # agent 2 attacks cargo (4, 4) that nobody else stands next to
+    act = np.array([aim(0, (2, 2)), aim(1, (2, 0)), aim(2, (4, 4))])
+    assert lone_lifts.lone_kinds(env, act) == {0: "partner_idle", 1: "not_cargo", 2: "no_partner"}
+    act[1] = aim(1, (2, 2))  # now both attack it: a lift, only agent 2 is alone
+    assert lone_lifts.lone_kinds(env, act) == {2: "no_partner"}
+
+    run = tmp_path / "grid"
+    train(str(ROOT / "configs/grid_lift_330k.yaml"), ["env_steps=800", "train.eval_interval=800"], out=run)
+
+    def attacker(self, obs, hidden, epsilon, generator):  # always attacks, in a direction set by obs
+        return env.attack_base + (obs.sum(-1) * 1000).long().cpu() % 4, hidden
+
+    monkeypatch.setattr(AVGMLearner, "act", attacker)  # an untrained greedy policy rarely attacks
+    r = lone_lifts.lone_attacks(str(run), 3)
+    ev = evaluate_dir(str(run), 3)
+    assert r["lone_rate"] == pytest.approx(ev["lone_lift_rate"]) and r["return"] == pytest.approx(ev["return_per_agent"])
+    assert r["lone_rate"] > 0.3 and r["return"] != 0.0
+    assert sum(r[k] for k in lone_lifts.KINDS) == pytest.approx(1.0)

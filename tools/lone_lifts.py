@@ -1,0 +1,139 @@
+"""Why a grid-lift policy pays the penalty: every lone attack of its greedy episodes, sorted by what
+was at the attacked cell and whether a teammate could have joined, and, for AVGM, which neighbour
+actions the z* search assumed when the agent chose to attack.
+
+    .venv/bin/python tools/lone_lifts.py RUN_DIR [RUN_DIR ...] [--episodes 32] [--md FILE]
+
+Kinds of lone attack (an attack that lifted nothing pays P):
+  partner_idle   the agent attacked a cargo that other agents stood next to, and too few of them
+                 attacked it (with k = 2: the one next to it did something else)
+  no_partner     the agent attacked a cargo no other agent stood next to (nobody could join)
+  not_cargo      the attacked cell held no cargo (empty, wall or teammate)
+For AVGM (``avgm.encoder_output=continuous``, the default search over candidate neighbour actions),
+``assumed_attack`` is the share of lone attacks whose z* was a candidate where some neighbour attacks
+(the optimistic belief of Eq. 10), and ``assumed_join`` the share where such a neighbour stood next to
+the attacked cargo and the assumed attack would have hit it (the belief was possible at all).
+The episodes are the training's evaluation seeds (``train.eval_seeds``), at epsilon 0.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from avgm_arms.modules import select_neighbours
+from avgm_arms.modules.avgm import candidate_actions, neighbour_actions
+from avgm_arms.run import atomic_write_text, load_run
+from avgm_arms.train import eval_seeds
+
+KINDS = ("partner_idle", "no_partner", "not_cargo")
+
+
+def z_star_sets(learner, x, vis, rel):
+    """The candidate neighbour action set z* stands for, per agent: (N, K) actions and the (N, K)
+    neighbour indices; None where the learner has no candidate search."""
+    c = learner.cfg.avgm
+    if c.z_search != "candidates" or c.z_star != "value":
+        return None
+    idx, valid, _ = select_neighbours(vis, rel, c.max_neighbours, "all" if c.neighbours == "all" else "visible")
+    feat, _ = learner.nets["critic"].features(x)
+    lazy = learner.lazy(learner.alone_values("", x, feat))
+    att = learner.attend(x, idx, valid, rel)
+    q = learner.nets["coll_head"].at(feat, learner.candidate_categories(att, idx, lazy))  # (1, 1, N, C, A)
+    pick = q.amax(-1).argmax(-1)[0, 0]  # (N,): Eq. 10's (z*, a*) = argmax Q_coll, as the search
+    sets = candidate_actions(neighbour_actions(idx, lazy), learner.n_actions)[0, 0]  # (N, C, K)
+    chosen = sets.gather(1, pick.view(-1, 1, 1).expand(-1, 1, sets.shape[-1]))[:, 0]  # (N, K)
+    return chosen.numpy(), idx[0, 0].numpy(), valid[0, 0].numpy()
+
+
+def lone_kinds(env, act: np.ndarray) -> dict[int, str]:
+    """{agent: kind} for the agents whose attack in ``act`` (N,) lifts nothing, in the env's current
+    positions (before the step)."""
+    _, _, target, lone = env.payoff(act)
+    adjacent = env.offsets[env.attack_base:]  # the four cells an agent can attack
+    kinds = {}
+    for i in np.flatnonzero(lone):
+        t = target[i]
+        if t < 0:
+            kinds[int(i)] = "not_cargo"
+            continue
+        near = [j for j in range(env.n) if j != i
+                and any((env.pos[j] + d == env.target_pos[t]).all() for d in adjacent)]
+        kinds[int(i)] = "partner_idle" if near else "no_partner"
+    return kinds
+
+
+def lone_attacks(run_dir: str, episodes: int) -> dict:
+    """Counts of lone attacks by kind over ``episodes`` greedy episodes of a grid run's checkpoint."""
+    env, learner = load_run(run_dir)
+    if not hasattr(env, "payoff"):
+        raise SystemExit(f"{run_dir}: not a grid cargo task (lone_lifts reads the grid's payoff)")
+    torch.set_num_threads(1)
+    gen = torch.Generator().manual_seed(0)  # unused at epsilon 0
+    kinds, steps, ret = Counter(), 0, 0.0
+    assumed_attack = assumed_join = 0
+    is_avgm = hasattr(learner, "candidate_categories")
+    for seed in eval_seeds(learner.cfg.seed, episodes):
+        obs, infos = env.reset_arrays(seed=seed)
+        hidden = learner.init_hidden(1)
+        done = False
+        while not done:
+            o = torch.from_numpy(obs)[None]
+            act, hidden = learner.act(o, hidden, 0.0, gen)
+            act = act[0].numpy()
+            lone = lone_kinds(env, act)
+            kinds.update(lone.values())
+            if lone and is_avgm:
+                vis = torch.from_numpy(infos["visible"])[None, None]
+                rel = torch.from_numpy(infos["relative"])[None, None]
+                with torch.no_grad():
+                    assumed = z_star_sets(learner, learner.agent_inputs(o).unsqueeze(1), vis, rel)
+            for i in lone:
+                aim = env.pos[i] + env.offsets[act[i]]
+                if is_avgm and assumed is not None:
+                    sets, idx, valid = assumed
+                    attackers = [(int(idx[i, k]), int(sets[i, k])) for k in range(idx.shape[1])
+                                 if valid[i, k] and sets[i, k] >= env.attack_base]
+                    assumed_attack += bool(attackers)
+                    assumed_join += any((env.pos[j] + env.offsets[b] == aim).all() for j, b in attackers)
+            obs, rewards, term, trunc, infos = env.step_arrays(act)
+            ret += float(rewards[0])
+            steps += env.n
+            done = term or trunc
+    total = sum(kinds.values())
+    out = {"run": run_dir, "algo": learner.cfg.algo, "seed": learner.cfg.seed, "episodes": episodes,
+           "return": ret / episodes, "lone_rate": total / max(steps, 1),
+           **{k: kinds[k] / max(total, 1) for k in KINDS}}
+    if is_avgm:
+        out["assumed_attack"] = assumed_attack / max(total, 1)
+        out["assumed_join"] = assumed_join / max(total, 1)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("runs", nargs="+")
+    ap.add_argument("--episodes", type=int, default=32)
+    ap.add_argument("--md", type=Path, help="also write the table here")
+    args = ap.parse_args(argv)
+    lines = ["| run | algorithm | seed | return per agent | lone attacks per agent-step | partner_idle "
+             "| no_partner | not_cargo | z* assumed an attack | z* assumed a possible join |",
+             "|---|---|---|---:|---:|---:|---:|---:|---:|---:|"]
+    for run in args.runs:
+        r = lone_attacks(run, args.episodes)
+        extra = [f"{r[k]:.2f}" if k in r else "-" for k in ("assumed_attack", "assumed_join")]
+        lines.append("| " + " | ".join([Path(run).parent.name + "/" + Path(run).name, r["algo"], str(r["seed"]),
+                                        f"{r['return']:.1f}", f"{r['lone_rate']:.3f}",
+                                        *(f"{r[k]:.2f}" for k in KINDS), *extra]) + " |")
+        print(lines[-1], flush=True)
+    if args.md:
+        atomic_write_text("\n".join(lines) + "\n", args.md)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
