@@ -259,4 +259,6 @@ def test_lone_lifts_sorts_lone_attacks_and_counts_them_as_the_env(tmp_path, monk
     ev = evaluate_dir(str(run), 3)
     assert r["lone_rate"] == pytest.approx(ev["lone_lift_rate"]) and r["return"] == pytest.approx(ev["return_per_agent"])
     assert r["lone_rate"] > 0.3 and r["return"] != 0.0
+    # the others' actual actions are one of the candidates: the best candidate promises at least as much
+    assert r["gap_lone"] > 0  # (every agent attacks here: no "other" agents, gap_other is nan)
     assert sum(r[k] for k in lone_lifts.KINDS) == pytest.approx(1.0)

@@ -12,7 +12,10 @@ Kinds of lone attack (an attack that lifted nothing pays P):
 For AVGM (``avgm.encoder_output=continuous``, the default search over candidate neighbour actions),
 ``assumed_attack`` is the share of lone attacks whose z* was a candidate where some neighbour attacks
 (the optimistic belief of Eq. 10), and ``assumed_join`` the share where such a neighbour stood next to
-the attacked cargo and the assumed attack would have hit it (the belief was possible at all).
+the attacked cargo and the assumed attack would have hit it (the belief was possible at all), and
+``gap_lone`` / ``gap_other`` the median, over lone attackers and over the other agents with a team,
+of max Q_coll at the best candidate minus max Q_coll at the others' actual actions (how much the
+optimistic belief promised over what the others did).
 The episodes are the training's evaluation seeds (``train.eval_seeds``), at epsilon 0.
 """
 
@@ -34,11 +37,9 @@ KINDS = ("partner_idle", "no_partner", "not_cargo")
 
 
 def z_star_sets(learner, x, vis, rel):
-    """The candidate neighbour action set z* stands for, per agent: (N, K) actions and the (N, K)
-    neighbour indices; None where the learner has no candidate search."""
+    """The candidate neighbour action set z* stands for, per agent: (N, K) actions, the (N, K)
+    neighbour indices and their validity (the learner searches candidates by value)."""
     c = learner.cfg.avgm
-    if c.z_search != "candidates" or c.z_star != "value":
-        return None
     idx, valid, _ = select_neighbours(vis, rel, c.max_neighbours, "all" if c.neighbours == "all" else "visible")
     feat, _ = learner.nets["critic"].features(x)
     lazy = learner.lazy(learner.alone_values("", x, feat))
@@ -48,6 +49,19 @@ def z_star_sets(learner, x, vis, rel):
     sets = candidate_actions(neighbour_actions(idx, lazy), learner.n_actions)[0, 0]  # (N, C, K)
     chosen = sets.gather(1, pick.view(-1, 1, 1).expand(-1, 1, sets.shape[-1]))[:, 0]  # (N, K)
     return chosen.numpy(), idx[0, 0].numpy(), valid[0, 0].numpy()
+
+
+def optimism_gap(learner, x, vis, rel, act) -> np.ndarray:
+    """(N,) max_a Q_coll at the best candidate category minus max_a Q_coll at the category of the
+    others' actual actions ``act`` (1, 1, N), for agents' inputs x (1, 1, N, I)."""
+    c = learner.cfg.avgm
+    idx, valid, _ = select_neighbours(vis, rel, c.max_neighbours, "all" if c.neighbours == "all" else "visible")
+    feat, _ = learner.nets["critic"].features(x)
+    lazy = learner.lazy(learner.alone_values("", x, feat))
+    att = learner.attend(x, idx, valid, rel)
+    actual = learner.code(learner.nets["encoder"].logits(att, neighbour_actions(idx, act)))
+    best = learner.nets["coll_head"].at(feat, learner.candidate_categories(att, idx, lazy, actual)).amax(-1)
+    return (best.amax(-1) - best[..., -1])[0, 0].numpy()  # the actual category is the last candidate
 
 
 def lone_kinds(env, act: np.ndarray) -> dict[int, str]:
@@ -77,6 +91,8 @@ def lone_attacks(run_dir: str, episodes: int) -> dict:
     kinds, steps, ret = Counter(), 0, 0.0
     assumed_attack = assumed_join = 0
     is_avgm = hasattr(learner, "candidate_categories")
+    searched = is_avgm and learner.cfg.avgm.z_search == "candidates" and learner.cfg.avgm.z_star == "value"
+    gaps_lone, gaps_other = [], []
     for seed in eval_seeds(learner.cfg.seed, episodes):
         obs, infos = env.reset_arrays(seed=seed)
         hidden = learner.init_hidden(1)
@@ -87,14 +103,19 @@ def lone_attacks(run_dir: str, episodes: int) -> dict:
             act = act[0].numpy()
             lone = lone_kinds(env, act)
             kinds.update(lone.values())
-            if lone and is_avgm:
+            if is_avgm and searched:
                 vis = torch.from_numpy(infos["visible"])[None, None]
                 rel = torch.from_numpy(infos["relative"])[None, None]
                 with torch.no_grad():
-                    assumed = z_star_sets(learner, learner.agent_inputs(o).unsqueeze(1), vis, rel)
+                    x = learner.agent_inputs(o).unsqueeze(1)
+                    assumed = z_star_sets(learner, x, vis, rel) if lone else None
+                    gap = optimism_gap(learner, x, vis, rel, torch.from_numpy(act).view(1, 1, -1))
+                team = infos["visible"].any(-1)
+                for i in np.flatnonzero(team):
+                    (gaps_lone if i in lone else gaps_other).append(float(gap[i]))
             for i in lone:
                 aim = env.pos[i] + env.offsets[act[i]]
-                if is_avgm and assumed is not None:
+                if searched and assumed is not None:
                     sets, idx, valid = assumed
                     attackers = [(int(idx[i, k]), int(sets[i, k])) for k in range(idx.shape[1])
                                  if valid[i, k] and sets[i, k] >= env.attack_base]
@@ -108,9 +129,11 @@ def lone_attacks(run_dir: str, episodes: int) -> dict:
     out = {"run": run_dir, "algo": learner.cfg.algo, "seed": learner.cfg.seed, "episodes": episodes,
            "return": ret / episodes, "lone_rate": total / max(steps, 1),
            **{k: kinds[k] / max(total, 1) for k in KINDS}}
-    if is_avgm:
+    if searched:
         out["assumed_attack"] = assumed_attack / max(total, 1)
         out["assumed_join"] = assumed_join / max(total, 1)
+        out["gap_lone"] = float(np.median(gaps_lone)) if gaps_lone else float("nan")
+        out["gap_other"] = float(np.median(gaps_other)) if gaps_other else float("nan")
     return out
 
 
@@ -121,11 +144,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--md", type=Path, help="also write the table here")
     args = ap.parse_args(argv)
     lines = ["| run | algorithm | seed | return per agent | lone attacks per agent-step | partner_idle "
-             "| no_partner | not_cargo | z* assumed an attack | z* assumed a possible join |",
-             "|---|---|---|---:|---:|---:|---:|---:|---:|---:|"]
+             "| no_partner | not_cargo | z* assumed an attack | z* assumed a possible join "
+             "| optimism gap, lone attackers | optimism gap, others |",
+             "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for run in args.runs:
         r = lone_attacks(run, args.episodes)
-        extra = [f"{r[k]:.2f}" if k in r else "-" for k in ("assumed_attack", "assumed_join")]
+        extra = [f"{r[k]:.2f}" if k in r else "-" for k in ("assumed_attack", "assumed_join", "gap_lone", "gap_other")]
         lines.append("| " + " | ".join([Path(run).parent.name + "/" + Path(run).name, r["algo"], str(r["seed"]),
                                         f"{r['return']:.1f}", f"{r['lone_rate']:.3f}",
                                         *(f"{r[k]:.2f}" for k in KINDS), *extra]) + " |")
