@@ -36,32 +36,24 @@ from avgm_arms.train import eval_seeds
 KINDS = ("partner_idle", "no_partner", "not_cargo")
 
 
-def z_star_sets(learner, x, vis, rel):
-    """The candidate neighbour action set z* stands for, per agent: (N, K) actions, the (N, K)
-    neighbour indices and their validity (the learner searches candidates by value)."""
-    c = learner.cfg.avgm
-    idx, valid, _ = select_neighbours(vis, rel, c.max_neighbours, "all" if c.neighbours == "all" else "visible")
-    feat, _ = learner.nets["critic"].features(x)
-    lazy = learner.lazy(learner.alone_values("", x, feat))
-    att = learner.attend(x, idx, valid, rel)
-    q = learner.nets["coll_head"].at(feat, learner.candidate_categories(att, idx, lazy))  # (1, 1, N, C, A)
-    pick = q.amax(-1).argmax(-1)[0, 0]  # (N,): Eq. 10's (z*, a*) = argmax Q_coll, as the search
-    sets = candidate_actions(neighbour_actions(idx, lazy), learner.n_actions)[0, 0]  # (N, C, K)
-    chosen = sets.gather(1, pick.view(-1, 1, 1).expand(-1, 1, sets.shape[-1]))[:, 0]  # (N, K)
-    return chosen.numpy(), idx[0, 0].numpy(), valid[0, 0].numpy()
-
-
-def optimism_gap(learner, x, vis, rel, act) -> np.ndarray:
-    """(N,) max_a Q_coll at the best candidate category minus max_a Q_coll at the category of the
-    others' actual actions ``act`` (1, 1, N), for agents' inputs x (1, 1, N, I)."""
+def search_view(learner, x, vis, rel, act):
+    """What AVGM's z* search sees at one step, for agents' inputs x (1, 1, N, I) and their actions act
+    (1, 1, N): per agent the candidate neighbour action set z* stands for (N, K), the neighbours'
+    indices and validity (N, K), and the optimism gap (N,), max_a Q_coll at the best candidate minus
+    max_a Q_coll at the category of the others' actual actions."""
     c = learner.cfg.avgm
     idx, valid, _ = select_neighbours(vis, rel, c.max_neighbours, "all" if c.neighbours == "all" else "visible")
     feat, _ = learner.nets["critic"].features(x)
     lazy = learner.lazy(learner.alone_values("", x, feat))
     att = learner.attend(x, idx, valid, rel)
     actual = learner.code(learner.nets["encoder"].logits(att, neighbour_actions(idx, act)))
-    best = learner.nets["coll_head"].at(feat, learner.candidate_categories(att, idx, lazy, actual)).amax(-1)
-    return (best.amax(-1) - best[..., -1])[0, 0].numpy()  # the actual category is the last candidate
+    cand = learner.candidate_categories(att, idx, lazy, actual)  # the candidates, then the actual one
+    best = learner.nets["coll_head"].at(feat, cand).amax(-1)[0, 0]  # (N, C + 1)
+    pick = best[:, :-1].argmax(-1)  # Eq. 10's z* as at execution (no replayed category there)
+    sets = candidate_actions(neighbour_actions(idx, lazy), learner.n_actions)[0, 0]  # (N, C, K)
+    chosen = sets.gather(1, pick.view(-1, 1, 1).expand(-1, 1, sets.shape[-1]))[:, 0]  # (N, K)
+    gap = best.amax(-1) - best[:, -1]
+    return chosen.numpy(), idx[0, 0].numpy(), valid[0, 0].numpy(), gap.numpy()
 
 
 def lone_kinds(env, act: np.ndarray) -> dict[int, str]:
@@ -90,8 +82,8 @@ def lone_attacks(run_dir: str, episodes: int) -> dict:
     gen = torch.Generator().manual_seed(0)  # unused at epsilon 0
     kinds, steps, ret = Counter(), 0, 0.0
     assumed_attack = assumed_join = 0
-    is_avgm = hasattr(learner, "candidate_categories")
-    searched = is_avgm and learner.cfg.avgm.z_search == "candidates" and learner.cfg.avgm.z_star == "value"
+    searched = (hasattr(learner, "candidate_categories") and learner.cfg.avgm.z_search == "candidates"
+                and learner.cfg.avgm.z_star == "value")  # AVGM with the default search
     gaps_lone, gaps_other = [], []
     for seed in eval_seeds(learner.cfg.seed, episodes):
         obs, infos = env.reset_arrays(seed=seed)
@@ -103,22 +95,18 @@ def lone_attacks(run_dir: str, episodes: int) -> dict:
             act = act[0].numpy()
             lone = lone_kinds(env, act)
             kinds.update(lone.values())
-            if is_avgm and searched:
+            if searched:
                 vis = torch.from_numpy(infos["visible"])[None, None]
                 rel = torch.from_numpy(infos["relative"])[None, None]
                 with torch.no_grad():
-                    x = learner.agent_inputs(o).unsqueeze(1)
-                    assumed = z_star_sets(learner, x, vis, rel) if lone else None
-                    gap = optimism_gap(learner, x, vis, rel, torch.from_numpy(act).view(1, 1, -1))
-                team = infos["visible"].any(-1)
-                for i in np.flatnonzero(team):
+                    sets, idx, valid, gap = search_view(learner, learner.agent_inputs(o).unsqueeze(1), vis, rel,
+                                                        torch.from_numpy(act).view(1, 1, -1))
+                for i in np.flatnonzero(infos["visible"].any(-1)):  # agents with a team
                     (gaps_lone if i in lone else gaps_other).append(float(gap[i]))
-            for i in lone:
-                aim = env.pos[i] + env.offsets[act[i]]
-                if searched and assumed is not None:
-                    sets, idx, valid = assumed
+                for i in lone:
                     attackers = [(int(idx[i, k]), int(sets[i, k])) for k in range(idx.shape[1])
                                  if valid[i, k] and sets[i, k] >= env.attack_base]
+                    aim = env.pos[i] + env.offsets[act[i]]
                     assumed_attack += bool(attackers)
                     assumed_join += any((env.pos[j] + env.offsets[b] == aim).all() for j, b in attackers)
             obs, rewards, term, trunc, infos = env.step_arrays(act)
