@@ -28,7 +28,6 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from avgm_arms.modules import select_neighbours
 from avgm_arms.modules.avgm import candidate_actions, neighbour_actions
 from avgm_arms.run import atomic_write_text, load_run
 from avgm_arms.train import eval_seeds
@@ -41,8 +40,7 @@ def search_view(learner, x, vis, rel, act):
     (1, 1, N): per agent the candidate neighbour action set z* stands for (N, K), the neighbours'
     indices and validity (N, K), and the optimism gap (N,), max_a Q_coll at the best candidate minus
     max_a Q_coll at the category of the others' actual actions."""
-    c = learner.cfg.avgm
-    idx, valid, _ = select_neighbours(vis, rel, c.max_neighbours, "all" if c.neighbours == "all" else "visible")
+    idx, valid = learner.neighbours_without_draw(vis, rel)
     feat, _ = learner.nets["critic"].features(x)
     lazy = learner.lazy(learner.alone_values("", x, feat))
     att = learner.attend(x, idx, valid, rel)

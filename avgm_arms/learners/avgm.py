@@ -251,6 +251,16 @@ class AVGMLearner(Learner):
         tie = self.cfg.avgm.replayed_tie if z_replayed is not None else 0.0
         return greedy_over_candidates(head.at(feat, cand), cand, lazy, by, last_tie=tie)
 
+    def neighbours_without_draw(self, visible: torch.Tensor, relative: torch.Tensor):
+        """The encoder's neighbours (indices, validity; (..., N, K)) for the env's ``visible``
+        (..., N, N) and ``relative`` (..., N, N, D) without drawing from a random generator, as
+        for explanations and diagnostics: ``half_visible`` (a random half in training) is taken as
+        ``visible``."""
+        c = self.cfg.avgm
+        mode = "all" if c.neighbours == "all" else "visible"
+        idx, valid, _ = select_neighbours(visible, relative, c.max_neighbours, mode)
+        return idx, valid
+
     @torch.no_grad()
     def explain(self, obs: torch.Tensor, hidden: torch.Tensor | None, visible: torch.Tensor | None = None,
                 relative: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
@@ -271,8 +281,7 @@ class AVGMLearner(Learner):
             phi, z_star = greedy_marginal(self.nets["coll_head"].all(feat), lazy, self.allowed(), by=c.z_star)
         else:
             vis, rel = visible.to(self.device).unsqueeze(1), relative.to(self.device).unsqueeze(1)
-            mode = "all" if c.neighbours == "all" else "visible"
-            idx, valid, _ = select_neighbours(vis, rel, c.max_neighbours, mode)
+            idx, valid = self.neighbours_without_draw(vis, rel)
             phi, z_star = self.search(feat, lazy, self.attend(x, idx, valid, rel), idx)
         q_p, _ = self.nets["policy"](x, hidden)
         return {"q_p": q_p[:, 0], "phi": phi[:, 0], "z": z_star[:, 0]}
