@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 import yaml
 
 from avgm_arms.cli import main
@@ -262,3 +263,12 @@ def test_lone_lifts_sorts_lone_attacks_and_counts_them_as_the_env(tmp_path, monk
     # the others' actual actions are one of the candidates: the best candidate promises at least as much
     assert r["gap_lone"] > 0  # (every agent attacks here: no "other" agents, gap_other is nan)
     assert sum(r[k] for k in lone_lifts.KINDS) == pytest.approx(1.0)
+
+    # a team that stays put is stuck in every episode; one that walks up and down never is
+    from avgm_arms.envs.grid.core import MOVES
+    stay, up, down = (list(MOVES).index(m) for m in ("stay", "up", "down"))
+    monkeypatch.setattr(AVGMLearner, "act", lambda self, obs, h, e, g: (torch.full((1, 3), stay), h))
+    assert lone_lifts.lone_attacks(str(run), 2)["stuck"] == 1.0
+    steps = iter(range(10**6))
+    monkeypatch.setattr(AVGMLearner, "act", lambda self, obs, h, e, g: (torch.full((1, 3), up if next(steps) % 2 else down), h))
+    assert lone_lifts.lone_attacks(str(run), 2)["stuck"] == 0.0

@@ -16,6 +16,8 @@ the attacked cargo and the assumed attack would have hit it (the belief was poss
 ``gap_lone`` / ``gap_other`` the median, over lone attackers and over the other agents with a team,
 of max Q_coll at the best candidate minus max Q_coll at the others' actual actions (how much the
 optimistic belief promised over what the others did).
+``stuck`` is the share of episodes that end frozen: in their last ``STUCK_WINDOW`` steps no agent moved
+and nothing was lifted (a deterministic policy at a fixed point of the grid stays there).
 The episodes are the training's evaluation seeds (``train.eval_seeds``), at epsilon 0.
 """
 
@@ -33,6 +35,7 @@ from avgm_arms.run import atomic_write_text, load_run
 from avgm_arms.train import eval_seeds
 
 KINDS = ("partner_idle", "no_partner", "not_cargo")
+STUCK_WINDOW = 20  # steps at the end of an episode without a move or a lift: the team is frozen
 
 
 def search_view(learner, x, vis, rel, act):
@@ -83,15 +86,18 @@ def lone_attacks(run_dir: str, episodes: int) -> dict:
     searched = (hasattr(learner, "candidate_categories") and learner.cfg.avgm.z_search == "candidates"
                 and learner.cfg.avgm.z_star == "value")  # AVGM with the default search
     gaps_lone, gaps_other = [], []
+    stuck = 0
     for seed in eval_seeds(learner.cfg.seed, episodes):
         obs, infos = env.reset_arrays(seed=seed)
         hidden = learner.init_hidden(1)
         done = False
+        quiet = 0  # steps since the last move or lift
         while not done:
             o = torch.from_numpy(obs)[None]
             act, hidden = learner.act(o, hidden, 0.0, gen)
             act = act[0].numpy()
             lone = lone_kinds(env, act)
+            before, lifted = env.pos.copy(), env.payoff(act)[1].any()
             kinds.update(lone.values())
             if searched:
                 vis = torch.from_numpy(infos["visible"])[None, None]
@@ -108,12 +114,14 @@ def lone_attacks(run_dir: str, episodes: int) -> dict:
                     assumed_attack += bool(attackers)
                     assumed_join += any((env.pos[j] + env.offsets[b] == aim).all() for j, b in attackers)
             obs, rewards, term, trunc, infos = env.step_arrays(act)
+            quiet = 0 if lifted or (env.pos != before).any() else quiet + 1
             ret += float(rewards[0])
             steps += env.n
             done = term or trunc
+        stuck += quiet >= STUCK_WINDOW
     total = sum(kinds.values())
     out = {"run": run_dir, "algo": learner.cfg.algo, "seed": learner.cfg.seed, "episodes": episodes,
-           "return": ret / episodes, "lone_rate": total / max(steps, 1),
+           "return": ret / episodes, "lone_rate": total / max(steps, 1), "stuck": stuck / episodes,
            **{k: kinds[k] / max(total, 1) for k in KINDS}}
     if searched:
         out["assumed_attack"] = assumed_attack / max(total, 1)
@@ -131,14 +139,14 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     lines = ["| run | algorithm | seed | return per agent | lone attacks per agent-step | partner_idle "
              "| no_partner | not_cargo | z* assumed an attack | z* assumed a possible join "
-             "| optimism gap, lone attackers | optimism gap, others |",
-             "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+             "| optimism gap, lone attackers | optimism gap, others | episodes stuck |",
+             "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for run in args.runs:
         r = lone_attacks(run, args.episodes)
         extra = [f"{r[k]:.2f}" if k in r else "-" for k in ("assumed_attack", "assumed_join", "gap_lone", "gap_other")]
         lines.append("| " + " | ".join([Path(run).parent.name + "/" + Path(run).name, r["algo"], str(r["seed"]),
                                         f"{r['return']:.1f}", f"{r['lone_rate']:.3f}",
-                                        *(f"{r[k]:.2f}" for k in KINDS), *extra]) + " |")
+                                        *(f"{r[k]:.2f}" for k in KINDS), *extra, f"{r['stuck']:.2f}"]) + " |")
         print(lines[-1], flush=True)
     if args.md:
         atomic_write_text("\n".join(lines) + "\n", args.md)
