@@ -269,6 +269,10 @@ def test_lone_lifts_sorts_lone_attacks_and_counts_them_as_the_env(tmp_path, monk
     stay, up, down = (list(MOVES).index(m) for m in ("stay", "up", "down"))
     monkeypatch.setattr(AVGMLearner, "act", lambda self, obs, h, e, g: (torch.full((1, 3), stay), h))
     assert lone_lifts.lone_attacks(str(run), 2)["stuck"] == 1.0
+    ranks = torch.arange(9.0).expand(1, 3, 9)  # at the frozen steps: Q_p agrees with phi*, or ranks it backwards
+    for q_p, follows in ((ranks, 1.0), (-ranks, 0.0)):
+        monkeypatch.setattr(AVGMLearner, "explain", lambda self, *a, q_p=q_p: {"q_p": q_p, "phi": ranks})
+        assert lone_lifts.lone_attacks(str(run), 2)["follows_stuck"] == follows
     steps = iter(range(10**6))
     monkeypatch.setattr(AVGMLearner, "act", lambda self, obs, h, e, g: (torch.full((1, 3), up if next(steps) % 2 else down), h))
     assert lone_lifts.lone_attacks(str(run), 2)["stuck"] == 0.0

@@ -17,7 +17,9 @@ the attacked cargo and the assumed attack would have hit it (the belief was poss
 of max Q_coll at the best candidate minus max Q_coll at the others' actual actions (how much the
 optimistic belief promised over what the others did).
 ``stuck`` is the share of episodes that end frozen: in their last ``STUCK_WINDOW`` steps no agent moved
-and nothing was lifted (a deterministic policy at a fixed point of the grid stays there).
+and nothing was lifted (a deterministic policy at a fixed point of the grid stays there); for AVGM,
+``follows_stuck`` the share of agents at those frozen steps whose greedy action (argmax Q_p) is
+argmax phi* (1: phi* itself keeps the team frozen; low: the policy does not follow its target).
 The episodes are the training's evaluation seeds (``train.eval_seeds``), at epsilon 0.
 """
 
@@ -86,7 +88,7 @@ def lone_attacks(run_dir: str, episodes: int) -> dict:
     searched = (hasattr(learner, "candidate_categories") and learner.cfg.avgm.z_search == "candidates"
                 and learner.cfg.avgm.z_star == "value")  # AVGM with the default search
     gaps_lone, gaps_other = [], []
-    stuck = 0
+    stuck, follows_stuck = 0, []
     for seed in eval_seeds(learner.cfg.seed, episodes):
         obs, infos = env.reset_arrays(seed=seed)
         hidden = learner.init_hidden(1)
@@ -94,6 +96,7 @@ def lone_attacks(run_dir: str, episodes: int) -> dict:
         quiet = 0  # steps since the last move or lift
         while not done:
             o = torch.from_numpy(obs)[None]
+            last = (o, hidden, infos)  # the step a stuck episode ends on
             act, hidden = learner.act(o, hidden, 0.0, gen)
             act = act[0].numpy()
             lone = lone_kinds(env, act)
@@ -118,7 +121,12 @@ def lone_attacks(run_dir: str, episodes: int) -> dict:
             ret += float(rewards[0])
             steps += env.n
             done = term or trunc
-        stuck += quiet >= STUCK_WINDOW
+        if quiet >= STUCK_WINDOW:
+            stuck += 1
+            if searched:  # does the frozen policy follow phi*, or does phi* itself rank the no-op first?
+                o, h, inf = last
+                ex = learner.explain(o, h, torch.from_numpy(inf["visible"])[None], torch.from_numpy(inf["relative"])[None])
+                follows_stuck.extend((ex["q_p"][0].argmax(-1) == ex["phi"][0].argmax(-1)).tolist())
     total = sum(kinds.values())
     out = {"run": run_dir, "algo": learner.cfg.algo, "seed": learner.cfg.seed, "episodes": episodes,
            "return": ret / episodes, "lone_rate": total / max(steps, 1), "stuck": stuck / episodes,
@@ -128,6 +136,7 @@ def lone_attacks(run_dir: str, episodes: int) -> dict:
         out["assumed_join"] = assumed_join / max(total, 1)
         out["gap_lone"] = float(np.median(gaps_lone)) if gaps_lone else float("nan")
         out["gap_other"] = float(np.median(gaps_other)) if gaps_other else float("nan")
+        out["follows_stuck"] = float(np.mean(follows_stuck)) if follows_stuck else float("nan")
     return out
 
 
@@ -139,14 +148,15 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     lines = ["| run | algorithm | seed | return per agent | lone attacks per agent-step | partner_idle "
              "| no_partner | not_cargo | z* assumed an attack | z* assumed a possible join "
-             "| optimism gap, lone attackers | optimism gap, others | episodes stuck |",
-             "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+             "| optimism gap, lone attackers | optimism gap, others | episodes stuck | stuck: Q_p follows phi* |",
+             "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for run in args.runs:
         r = lone_attacks(run, args.episodes)
         extra = [f"{r[k]:.2f}" if k in r else "-" for k in ("assumed_attack", "assumed_join", "gap_lone", "gap_other")]
         lines.append("| " + " | ".join([Path(run).parent.name + "/" + Path(run).name, r["algo"], str(r["seed"]),
                                         f"{r['return']:.1f}", f"{r['lone_rate']:.3f}",
-                                        *(f"{r[k]:.2f}" for k in KINDS), *extra, f"{r['stuck']:.2f}"]) + " |")
+                                        *(f"{r[k]:.2f}" for k in KINDS), *extra, f"{r['stuck']:.2f}",
+                                        f"{r['follows_stuck']:.2f}" if "follows_stuck" in r else "-"]) + " |")
         print(lines[-1], flush=True)
     if args.md:
         atomic_write_text("\n".join(lines) + "\n", args.md)
