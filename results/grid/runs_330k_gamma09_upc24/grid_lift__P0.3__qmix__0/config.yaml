@@ -1,0 +1,106 @@
+algo: qmix
+seed: 0
+env_steps: 330000
+env:
+  map_size: 6
+  reward: 1.0
+  penalty: 0.3
+  view_range: 5
+  max_neighbours: 3
+  max_steps: 100
+  seed: null
+  n_agents: 3
+  n_cargo: 3
+  min_lifters: 2
+  task: grid_lift
+train:
+  n_envs: 8
+  batch_size: 16
+  buffer_size: 1000
+  updates_per_collect: 24
+  learning_starts: 32
+  lr: 0.0005
+  optimizer: rmsprop
+  rmsprop_alpha: 0.99
+  optim_eps: 1.0e-05
+  gamma: 0.9
+  epsilon_start: 1.0
+  epsilon_finish: 0.05
+  epsilon_anneal_steps: 231000
+  target_update_interval: 200
+  grad_norm_clip: 10.0
+  double_q: true
+  eval_interval: 5000
+  eval_episodes: 16
+  checkpoint_interval: 30000
+  save_buffer: false
+  record_every: 0
+  progress: false
+  physics_threads: 0
+  env_workers: 0
+  device: cpu
+  torch_threads: 1
+model:
+  hidden: 64
+  rnn: false
+  agent_id: false
+  mixer_embed: 32
+  hypernet_embed: 64
+avgm:
+  credit: greedy
+  z_dim: 32
+  neighbours: visible
+  max_neighbours: 4
+  encoder_embed: 32
+  target_z: replayed
+  policy_actions: all
+  z_search: candidates
+  z_star: value
+  sample_z: false
+  alone_td: 'off'
+  coll_td: false
+  encoder_target: sum
+  critic_trains_encoder: false
+  encoder_pool: sigmoid
+  mixer: qmix
+  encoder_output: continuous
+  lazy_action: alone
+  alone_net: separate
+  replayed_tie: 0.0
+  z_usage_decay: 0.99
+  z_min_usage: 0.001
+wqmix:
+  alpha: 0.1
+  central_embed: 256
+  central_loss: 1.0
+qplex:
+  n_heads: 4
+provenance:
+  commit: e5209547137700639da1d0c839e4eb68cb0b0741
+  dirty: true
+  python: 3.11.7
+  versions:
+    avgm-arms: 0.1.0
+    torch: 2.13.0+cpu
+    numpy: 2.4.6
+    mujoco: 4.1.0
+    magent2: 0.3.4
+    pettingzoo: 1.28.0
+    gymnasium: 1.4.0
+    rerun-sdk: 0.46.1
+  cpu_count: 2
+  device: cpu
+  torch_threads: 1
+  platform: Linux-6.18.44-fc-v2771-x86_64-with-glibc2.36
+  started: 2026-12-17T03:26:22+0000
+  argv:
+  - /work/main/avgm_arms/cli.py
+  - train
+  - /work/bgtree1/configs/grid_lift_330k.yaml
+  - algo=qmix
+  - seed=0
+  - train.progress=false
+  - train.gamma=0.9
+  - train.updates_per_collect=24
+  - --out
+  - results/grid/runs_330k_gamma09_upc24/grid_lift__P0.3__qmix__0
