@@ -428,6 +428,24 @@ def test_avgm_lazy_action_is_the_argmax_of_q_alone():
     assert not (alone[:, 0].argmin(-1) == lazy).all()
 
 
+@pytest.mark.parametrize("neighbours", ["all", "visible", "half_visible"])
+def test_explanations_pick_neighbours_without_a_draw(neighbours):
+    """explain and the diagnostics see every other agent with neighbours=all, only the visible ones
+    otherwise, and half_visible as visible (no random half outside training)."""
+    inf = info(n=8)
+    lrn = learner("avgm", inf, avgm={"neighbours": neighbours})
+    pos = torch.arange(8.0).view(8, 1) * torch.tensor([1.0, 0.0])  # on a line, one apart
+    relative = (pos.view(1, 8, 2) - pos.view(8, 1, 2)).unsqueeze(0)  # (1, N, N, 2): j relative to i
+    nobody = torch.zeros(1, 8, 8, dtype=torch.bool)
+    idx, valid = lrn.neighbours_without_draw(nobody, relative)
+    assert valid.shape == (1, 8, 4) and (valid == (neighbours == "all")).all()
+    if neighbours == "all":
+        assert idx[0, 0].tolist() == [1, 2, 3, 4]  # nearest first
+    everybody = ~torch.eye(8, dtype=torch.bool).unsqueeze(0)
+    idx, valid = lrn.neighbours_without_draw(everybody, relative)
+    assert valid.all() and idx[0, 0].tolist() == [1, 2, 3, 4]  # a random half would drop about 16 of 32
+
+
 def test_avgm_declared_lazy_action_replaces_the_argmax_of_q_alone():
     """lazy_action=declared: phi*(a_l) = 0 at the task's lazy action, not at argmax Q_alone; a task that
     declares none is refused naming the field and the valid choice."""
