@@ -59,10 +59,10 @@ def search_view(learner, x, vis, rel, act):
     return chosen.numpy(), idx[0, 0].numpy(), valid[0, 0].numpy(), gap.numpy()
 
 
-def lone_kinds(env, act: np.ndarray) -> dict[int, str]:
+def lone_kinds(env, act: np.ndarray, payoff=None) -> dict[int, str]:
     """{agent: kind} for the agents whose attack in ``act`` (N,) lifts nothing, in the env's current
-    positions (before the step)."""
-    _, _, target, lone = env.payoff(act)
+    positions (before the step); ``payoff`` is ``env.payoff(act)`` if the caller has it already."""
+    _, _, target, lone = payoff if payoff is not None else env.payoff(act)
     adjacent = env.offsets[env.attack_base:]  # the four cells an agent can attack
     kinds = {}
     for i in np.flatnonzero(lone):
@@ -99,8 +99,9 @@ def lone_attacks(run_dir: str, episodes: int) -> dict:
             last = (o, hidden, infos)  # the step a stuck episode ends on
             act, hidden = learner.act(o, hidden, 0.0, gen)
             act = act[0].numpy()
-            lone = lone_kinds(env, act)
-            before, lifted = env.pos.copy(), env.payoff(act)[1].any()
+            payoff = env.payoff(act)
+            lone = lone_kinds(env, act, payoff)
+            before, lifted = env.pos.copy(), payoff[1].any()
             kinds.update(lone.values())
             if searched:
                 vis = torch.from_numpy(infos["visible"])[None, None]
