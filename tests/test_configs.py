@@ -25,3 +25,11 @@ def test_kofn_configs_have_k():
     for name, n, k in [("matrix_k2of3", 3, 2), ("matrix_k3of4", 4, 3), ("matrix_k3of8", 8, 3), ("matrix_3agents", 3, None)]:
         env = load_config(Path(__file__).resolve().parents[1] / "configs" / f"{name}.yaml").env
         assert env["n_agents"] == n and env["min_cooperators"] == k
+
+
+def test_grid_preset_is_the_330k_schedule_with_gamma_09_and_three_updates():
+    """The preset behind the grid lift result is grid_lift_330k.yaml plus the two overrides its runs used."""
+    root = Path(__file__).resolve().parents[1] / "configs"
+    preset = load_config(root / "grid_lift_330k_gamma09_upc24.yaml").model_dump()
+    runs = load_config(root / "grid_lift_330k.yaml", ["train.gamma=0.9", "train.updates_per_collect=24"]).model_dump()
+    assert preset == runs
