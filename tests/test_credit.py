@@ -163,6 +163,26 @@ def test_qpd_straight_credits_from_a_zero_baseline():
         assert got[b, t].tolist() == pytest.approx(hand_ig(online, x, torch.zeros_like(x)).tolist(), abs=1e-5)
 
 
+@pytest.mark.parametrize("path", ["trajectory", "straight"])
+def test_qpd_credits_on_the_multi_channel_critic_are_the_integral_over_its_inputs(path):
+    """The learner integrates in the critic's first pre-activations (linear in x); the credits must equal
+    integrated gradients over the inputs x themselves, per agent and step."""
+    inf = info()
+    lrn = learner("qpd", inf, path=path, ig_steps=3)
+    bt = batch(inf)
+    x = lrn.critic_inputs(bt)
+    critic = lrn.nets["critic"]
+    assert isinstance(critic, MultiChannelCritic)
+    got = lrn.credits(x, bt)
+    if path == "straight":
+        want = integrated_gradients(critic, x[:, :-1], torch.zeros_like(x[:, :-1]), 3)
+    else:
+        seg = integrated_gradients(critic, x[:, :-1], x[:, 1:], 3) * bt.mask.unsqueeze(-1)
+        want = seg.flip(1).cumsum(1).flip(1)
+    assert torch.allclose(got, want, atol=1e-5), (got - want).abs().max()
+    assert torch.allclose(critic.from_first(critic.first_layer(x)), critic(x))
+
+
 def reference_losses(lrn, bt, online, target, credit_of):
     """The learner's TD and credit losses with plain loops: y = r + gamma (1 - term) Q^-(o', u'), u' the replayed
     next actions, the agents' greedy ones after the last step; (Q_i(u_i) - credit_i)^2 over real steps."""

@@ -184,14 +184,15 @@ def preset_batch(path: str, seed: int = 0) -> tuple[EnvInfo, EpisodeBatch]:
         runner.close()
 
 
-def time_presets(paths: list[str], repeats: int, reference: bool) -> dict[str, dict[str, tuple[float, float]]]:
-    """path -> learner -> (best, median) milliseconds per update, the learners taking turns."""
+def time_presets(paths: list[str], repeats: int, reference: bool,
+                 algos: tuple[str, ...] = ("avgm", "qmix")) -> dict[str, dict[str, tuple[float, float]]]:
+    """path -> learner -> (best, median) milliseconds per update, the learners (and QMIX) taking turns."""
     from avgm_arms.run import load_config
 
     out = {}
     for path in paths:
         info, batch = preset_batch(path)
-        make = {"avgm": lambda: ALGOS["avgm"], "qmix": lambda: ALGOS["qmix"]}
+        make = {a: (lambda a=a: ALGOS[a]) for a in dict.fromkeys([*algos, "qmix"])}
         if reference:
             sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
             from avgm_reference import ReferenceAVGMLearner
@@ -200,7 +201,7 @@ def time_presets(paths: list[str], repeats: int, reference: bool) -> dict[str, d
         learners = {}
         for name, cls in make.items():
             torch.manual_seed(0)
-            learners[name] = cls()(info, load_config(path, [f"algo={'qmix' if name == 'qmix' else 'avgm'}"]))
+            learners[name] = cls()(info, load_config(path, [f"algo={'avgm' if name == 'avgm_before' else name}"]))
         for learner in learners.values():
             for _ in range(3):  # warm-up
                 learner.update(batch)
@@ -215,13 +216,16 @@ def time_presets(paths: list[str], repeats: int, reference: bool) -> dict[str, d
     return out
 
 
+ap_default_algos = ["avgm", "qmix"]
+
+
 def presets_report(args) -> str:
-    res = time_presets(args.presets, args.repeats, args.reference)
+    res = time_presets(args.presets, args.repeats, args.reference, tuple(args.algos))
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
     dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True,
                            text=True).stdout.strip()
     lines = [
-        f"# AVGM and QMIX updates on the presets' batches ({time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())})",
+        f"# {', '.join(a.upper() for a in args.algos if a != 'qmix')} and QMIX updates on the presets' batches ({time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())})",
         "",
         f"{'Wall-clock' if args.wall else 'Process CPU'} milliseconds per update, best and median of {args.repeats} "
         f"updates per learner (after 3 warm-up updates; the learners take turns in a shuffled order), one batch "
@@ -230,6 +234,7 @@ def presets_report(args) -> str:
         "",
         "Command: `python tools/bench_learners.py --presets " + " ".join(args.presets)
         + (" --reference" if args.reference else "") + f" --repeats {args.repeats}"
+        + (f" --algos {' '.join(args.algos)}" if args.algos != ap_default_algos else "")
         + (" --wall" if args.wall else "") + (" --malloc default" if args.malloc == "default" else "")
         + (f" --out {args.out}" if args.out != "results/bench_learners.md" else "") + "`",
         "",
@@ -238,7 +243,7 @@ def presets_report(args) -> str:
     ]
     for path, r in res.items():
         q = r["qmix"]
-        for a in [k for k in ("avgm_before", "avgm", "qmix") if k in r]:
+        for a in [k for k in ("avgm_before", *args.algos) if k in r and k != "qmix"] + ["qmix"]:
             lines.append(f"| {Path(path).name} | {r['shape']} | {a} | {r[a][0]:.1f} | {r[a][1]:.1f} | "
                          f"{r[a][0] / q[0]:.2f}x | {r[a][1] / q[1]:.2f}x |")
     return "\n".join(lines) + "\n"
@@ -259,6 +264,8 @@ def main() -> None:
     ap.add_argument("--rnn", action="store_true", help="GRU agent networks for every learner")
     ap.add_argument("--presets", nargs="+", metavar="CONFIG",
                     help="time AVGM and QMIX on a batch collected from each run config's env instead")
+    ap.add_argument("--algos", nargs="+", choices=sorted(ALGOS), default=list(ap_default_algos),
+                    help="with --presets: the learners to time beside QMIX")
     ap.add_argument("--reference", action="store_true",
                     help="with --presets: also the AVGM update before issue #24 (tests/avgm_reference.py)")
     ap.add_argument("--malloc", choices=("keep", "default"), default="keep",

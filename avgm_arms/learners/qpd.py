@@ -23,7 +23,7 @@ import torch
 from pydantic import Field
 
 from avgm_arms.learners.credit import CreditLearner, CriticConfig
-from avgm_arms.modules.credit import integrated_gradients
+from avgm_arms.modules.credit import MultiChannelCritic, integrated_gradients
 
 
 class QPDConfig(CriticConfig):
@@ -46,10 +46,14 @@ class QPDLearner(CreditLearner):
 
     def credits(self, x, batch):
         o, critic = self.opts, self.nets["critic"]
+        fn, start, base = critic, x[:, :-1], torch.zeros_like(x[:, :-1])
+        if isinstance(critic, MultiChannelCritic):  # the same integral in the first layer's pre-activations
+            fn, x, base = critic.from_first, critic.first_layer(x), critic.first_layer(base)
+            start = x[:, :-1]
         if o.path == "straight":
-            return integrated_gradients(critic, x[:, :-1], torch.zeros_like(x[:, :-1]), o.ig_steps, o.rule)
+            return integrated_gradients(fn, start, base, o.ig_steps, o.rule)
         # every segment x_{k+1} -> x_k at once, (B, T, N), then summed from t to the episode's end
-        seg = integrated_gradients(critic, x[:, :-1], x[:, 1:], o.ig_steps, o.rule) * batch.mask.unsqueeze(-1)
+        seg = integrated_gradients(fn, start, x[:, 1:], o.ig_steps, o.rule) * batch.mask.unsqueeze(-1)
         return seg.flip(1).cumsum(1).flip(1)
 
     def critic_extra_loss(self, q_tot, batch):

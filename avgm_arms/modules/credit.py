@@ -40,7 +40,21 @@ class MultiChannelCritic(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """x (..., N, F) -> Q_tot (...)."""
-        h = self.channel(x)  # (..., N, E)
+        return self.from_first(self.first_layer(x))
+
+    def first_layer(self, x: torch.Tensor) -> torch.Tensor:
+        """The channels' first pre-activation (..., N, E), linear in x (..., N, F)."""
+        return self.channel[0][0](x)
+
+    def from_first(self, z: torch.Tensor) -> torch.Tensor:
+        """Q_tot (...) from the first pre-activation z (..., N, E): forward(x) = from_first(first_layer(x)).
+
+        A straight path in x is a straight path in z, and sum_f dx_f dQ/dx_f = sum_e dz_e dQ/dz_e, so
+        integrated gradients can be taken in z, skipping the widest layer (O + A inputs) at every path point.
+        """
+        h = z
+        for layer in [*list(self.channel[0])[1:], self.channel[1]]:
+            h = layer(h)  # (..., N, E) after the last
         h = h.flatten(-2) if self.merge == "concat" else h.sum(-2)
         return self.system(h).squeeze(-1)
 
