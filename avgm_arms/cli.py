@@ -88,7 +88,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
     compare(args.sources, by=args.by, metrics=args.metric, where=args.where, out=args.out, png=args.png,
             table=args.table, tidy=args.csv, each_seed=args.each_seed, rows=args.rows, target=args.target,
-            title=args.title, final_png=args.final_png)
+            title=args.title, final_png=args.final_png, heatmap=args.heatmap, heatmap_png=args.heatmap_png)
     return 0
 
 
@@ -311,6 +311,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--csv", default=None, help="the tidy table here (overrides --out's)")
     p.add_argument("--final-png", default=None, help="also draw the final values of the first --metric "
                    "(dots: runs; bar and whisker: IQM and its 95%% interval) here")
+    p.add_argument("--heatmap", default=None, metavar="X,Y", help="also a heat map per --by group of the first "
+                   "--metric's final IQM over two keys, e.g. env.penalty,env.n_arms")
+    p.add_argument("--heatmap-png", default=None, help="the heat map here (default: --out's heatmap.png)")
     p.set_defaults(func=cmd_compare)
 
     p = _sub(sub, "config", "list the shipped presets, or print a config resolved (extends, defaults, overrides)",

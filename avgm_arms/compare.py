@@ -19,6 +19,8 @@ source), ``run``, ``seed``, ``commit``.
   ``metrics.csv`` row and is marked.
 * **Final-value figure** (``--final-png``): per group a dot per run, the IQM and its interval, for the
   first ``--metric``; ``--rows`` gives each value its own panel.
+* **Heat map** (``--heatmap X,Y``): per group a map of the first ``--metric``'s final IQM over two keys
+  (e.g. ``env.penalty,env.n_arms``), each cell's value and run count written in it.
 * **Tidy table**: one row per run and logged step (``phase`` ``train``) plus one row per run with its
   final values (``phase`` ``final``, or ``stopped``): the columns before ``phase`` are the run's keys
   (``run``, ``folder``, ``commit``, ``seed``, ``algo``, ``dirty``, ``env.task``, ``env_steps`` and every
@@ -34,7 +36,7 @@ import math
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
 import yaml
@@ -464,6 +466,72 @@ def plot_final(groups: dict[str, list[Run]], metric: str, path: Path, *, rows: l
     plt.close(fig)
 
 
+def heatmap_cells(runs: list[Run], x: str, y: str, metric: str) -> tuple[list[str], list[str], np.ndarray, np.ndarray]:
+    """The x and y values (in order of value), the IQM of ``metric``'s final values per (y, x) cell
+    (NaN: no run) and each cell's run count."""
+    xs = sorted({r.key(x) for r in runs}, key=_value_order)
+    ys = sorted({r.key(y) for r in runs}, key=_value_order)
+    grid, count = np.full((len(ys), len(xs)), math.nan), np.zeros((len(ys), len(xs)), int)
+    for j, yv in enumerate(ys):
+        for i, xv in enumerate(xs):
+            vals = [r.final[metric] for r in runs if r.key(x) == xv and r.key(y) == yv
+                    and not math.isnan(r.final.get(metric, math.nan))]
+            if vals:
+                grid[j, i], count[j, i] = iqm(vals), len(vals)
+    return xs, ys, grid, count
+
+
+def plot_heatmap(groups: dict[str, list[Run]], metric: str, path: Path, x: str, y: str, *, title: str = "",
+                 mark: Callable[[Run], bool] | None = None, mark_label: str = "", x_label: str = "",
+                 y_label: str = "") -> None:
+    """One heat map per group: the IQM of ``metric``'s final values in each (x, y) cell, its value and run
+    count written in it; ``mark`` hatches the cells whose (first) run it holds true for (e.g. a predicted
+    failure region)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    every = [r for rs in groups.values() for r in rs]
+    vals = [r.final.get(metric, math.nan) for r in every]
+    lo, hi = np.nanmin(vals), np.nanmax(vals)
+    if not hi > lo:
+        hi = lo + 1.0
+    names = list(groups)
+    n_cols = min(len(names), 4)
+    n_rows = -(-len(names) // n_cols)
+    xs_all, ys_all, _, _ = heatmap_cells(every, x, y, metric)
+    w = max(3.2, 0.62 * len(xs_all) + 1.4)
+    fig, axes = plt.subplots(n_rows, n_cols, figsize=(w * n_cols + 1.2, (0.5 * len(ys_all) + 1.4) * n_rows + 0.6),
+                             squeeze=False)
+    for ax in axes.ravel()[len(names):]:
+        ax.set_visible(False)
+    image = None
+    for ax, name in zip(axes.ravel(), names):
+        xs, ys, grid, count = heatmap_cells(groups[name], x, y, metric)
+        image = ax.imshow(grid, origin="lower", cmap="viridis", vmin=lo, vmax=hi, aspect="auto")
+        for j, yv in enumerate(ys):
+            for i, xv in enumerate(xs):
+                if count[j, i]:
+                    ax.text(i, j, f"{grid[j, i]:.2f}\n({count[j, i]})", ha="center", va="center", fontsize=6.5,
+                            color="w" if grid[j, i] < lo + 0.6 * (hi - lo) else "k")
+                cell = [r for r in groups[name] if r.key(x) == xv and r.key(y) == yv]
+                if mark is not None and cell and mark(cell[0]):
+                    ax.add_patch(plt.Rectangle((i - 0.5, j - 0.5), 1, 1, fill=False, hatch="///", ec="r", lw=0))
+        ax.set_xticks(range(len(xs)), xs, fontsize=7)
+        ax.set_yticks(range(len(ys)), ys, fontsize=7)
+        ax.set_xlabel(x_label or x, fontsize=8)
+        ax.set_ylabel(y_label or y, fontsize=8)
+        ax.set_title(name, fontsize=9)
+    if image is not None:
+        fig.colorbar(image, ax=axes.ravel().tolist(), shrink=0.8, label=f"final {metric} (IQM)")
+    note = f"; hatched: {mark_label}" if mark is not None and mark_label else ""
+    fig.suptitle(f"{title}{': ' if title else ''}IQM of final {metric} per cell (runs){note}", fontsize=9)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=100, bbox_inches="tight")
+    plt.close(fig)
+
+
 def commit_note(runs: list[Run]) -> str:
     """One line: the commit(s) the runs come from and how many record none."""
     commits = sorted({r.key("commit")[:10] for r in runs if r.key("commit") != NO_COMMIT})
@@ -481,7 +549,8 @@ def compare(sources: Sequence[str | Path], by: str | None = "algo", metrics: str
             where: Sequence[str] = (), out: str | Path | None = None, png: str | Path | None = None,
             table: str | Path | None = None, tidy: str | Path | None = None, each_seed: bool = False,
             rows: str | None = None, target: float | None = None, title: str = "", reps: int = 2000,
-            final_png: str | Path | None = None, quiet: bool = False) -> str:
+            final_png: str | Path | None = None, heatmap: str | None = None,
+            heatmap_png: str | Path | None = None, quiet: bool = False) -> str:
     """The command: returns (and unless ``quiet`` prints) the final-value table with its code line."""
     if not sources:
         raise ConfigError("compare: name at least one run directory, folder of runs or tidy table")
@@ -491,6 +560,13 @@ def compare(sources: Sequence[str | Path], by: str | None = "algo", metrics: str
     runs = select(runs, list(where))
     by_keys = parse_keys(by, runs, "--by")
     row_keys = parse_keys(rows, runs, "--rows")
+    heat_keys = parse_keys(heatmap, runs, "--heatmap")
+    if heatmap is not None:
+        if len(heat_keys) != 2:
+            raise ConfigError(f"--heatmap: expected two keys X,Y, got '{heatmap}'")
+        if heatmap_png is None and out is None:
+            raise ConfigError("--heatmap: say where the figure goes (--heatmap-png F or --out DIR)")
+        heatmap_png = heatmap_png or Path(out) / "heatmap.png"
     metric_list = [m.strip() for m in (metrics or ",".join(DEFAULT_METRICS)).split(",") if m.strip()]
     check_metrics(metric_list, runs)
     groups = group(runs, by_keys)
@@ -506,6 +582,8 @@ def compare(sources: Sequence[str | Path], by: str | None = "algo", metrics: str
         plot_curves(groups, metric_list, Path(png), each_seed=each_seed, rows=row_keys, target=target, title=title)
     if final_png is not None:
         plot_final(groups, metric_list[0], Path(final_png), rows=row_keys, title=title, reps=reps)
+    if heatmap is not None:
+        plot_heatmap(groups, metric_list[0], Path(heatmap_png), *heat_keys, title=title)
     if table is not None:
         Path(table).parent.mkdir(parents=True, exist_ok=True)
         Path(table).write_text(text)
@@ -513,7 +591,8 @@ def compare(sources: Sequence[str | Path], by: str | None = "algo", metrics: str
         write_tidy(Path(tidy), runs)
     if not quiet:
         print(text, end="")
-        for label, path in (("curves", png), ("final values", final_png), ("table", table), ("tidy table", tidy)):
+        for label, path in (("curves", png), ("final values", final_png), ("heat map", heatmap_png), ("table", table),
+                            ("tidy table", tidy)):
             if path is not None:
                 print(f"{label}: {path}")
         missing = sum(r.key("commit") == NO_COMMIT for r in runs)

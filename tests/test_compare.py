@@ -11,8 +11,8 @@ import pytest
 import yaml
 
 from avgm_arms.cli import main
-from avgm_arms.compare import (bootstrap_ci, compare, iqm, load_sources, mean_band, read_tidy, varying_keys,
-                               write_tidy)
+from avgm_arms.compare import (bootstrap_ci, compare, heatmap_cells, iqm, load_sources, mean_band, read_tidy,
+                               varying_keys, write_tidy)
 
 
 def fake_run(path: Path, algo: str, seed: int, penalty: float, curve: list[float], *, commit: str | None = "a" * 40,
@@ -127,12 +127,33 @@ def test_compare_writes_curves_table_and_tidy_table(tmp_path, capsys):
     assert png.stat().st_size > 1000 and (tmp_path / "f.png").stat().st_size > 1000
 
 
+def test_heatmap_cells_are_the_iqm_of_each_cells_runs(tmp_path, capsys):
+    """Penalty x algo cells: avgm at 0.3 has final successes 0.2, 0.4, 0.9, 0.1 (IQM of four: the mean of the
+    middle two, 0.3; their mean would be 0.4), at 1.0 one run of 0.1; qmix only at 1.0. Empty cells are NaN
+    with count 0."""
+    for seed, v in enumerate([0.2, 0.4, 0.9, 0.1]):
+        fake_run(tmp_path / "runs" / f"a{seed}", "avgm", seed, 0.3, [0.0, v])
+    fake_run(tmp_path / "runs" / "b0", "avgm", 0, 1.0, [0.0, 0.1])
+    fake_run(tmp_path / "runs" / "q0", "qmix", 0, 1.0, [0.0, 0.7])
+    runs = load_sources([tmp_path / "runs"])
+    xs, ys, grid, count = heatmap_cells(runs, "env.penalty", "algo", "eval_success_rate")
+    assert xs == ["0.3", "1"] and ys == ["avgm", "qmix"]
+    assert grid[0].tolist() == pytest.approx([0.3, 0.1]) and count.tolist() == [[4, 1], [0, 1]]
+    assert np.isnan(grid[1, 0]) and grid[1, 1] == pytest.approx(0.7)
+    png = tmp_path / "h.png"
+    assert main(["compare", str(tmp_path / "runs"), "--by", "env.task", "--metric", "eval_success_rate",
+                 "--heatmap", "env.penalty,algo", "--heatmap-png", str(png)]) == 0
+    assert png.stat().st_size > 1000 and f"heat map: {png}" in capsys.readouterr().out
+
+
 @pytest.mark.parametrize("argv, needle", [
     (["--by", "algo,env.penalti"], "'env.penalti' is not a key of these runs; valid: algo, commit, dirty, env.n_agents, env.penalty, env.task"),
     (["--metric", "eval_retrun"], "'eval_retrun' is not a metric of these runs; valid: "),
     (["--where", "algo"], "--where: expected KEY=VALUE"),
     (["--where", "algo=iql"], "no run left"),
     (["--rows", "nosuch"], "--rows: 'nosuch' is not a key"),
+    (["--heatmap", "env.penalty"], "--heatmap: expected two keys X,Y, got 'env.penalty'"),
+    (["--heatmap", "env.penalty,env.n_arms"], "--heatmap: 'env.n_arms' is not a key"),
 ])
 def test_bad_arguments_are_one_line_and_exit_2(tmp_path, capsys, argv, needle):
     fake_run(tmp_path / "runs" / "a0", "avgm", 0, 0.3, [0.0, 1.0])

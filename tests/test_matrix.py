@@ -1,6 +1,7 @@
 """The non-monotonic matrix game: payoff table for N agents, infos contract, PettingZoo API."""
 
 import itertools
+import math
 
 import numpy as np
 import pytest
@@ -8,6 +9,7 @@ from pettingzoo.test import parallel_api_test
 
 from avgm_arms import make_env
 from avgm_arms.config import ConfigError
+from avgm_arms.envs.matrix import Config, Env, eq5_boundary
 
 
 @pytest.mark.parametrize("n_agents,n_actions,k", [(2, 3, None), (3, 2, None), (4, 3, None), (3, 3, 2), (4, 2, 3),
@@ -69,3 +71,36 @@ def test_episode_stats_by_hand():
     assert st.energy == pytest.approx(0.8) and st.peak_lift == pytest.approx(0.12)
     assert st.summary(3) == {"episode": 3, "return": 0.5, "success": True, "successes": 2, "peak_lift_m": 0.12,
                              "steps": 2, "energy": 0.8, "lone_lifts": 1}
+
+
+# -- the paper's Eq. 5, generalised to k of N -------------------------------------------------------
+def lazy_minus_cooperate(n_agents: int, k: int, n_actions: int, reward: float, penalty: float) -> float:
+    """E[r(lazy, u_-i) - r(cooperate, u_-i)] over every joint action of the others, uniform: the appendix's
+    Eq. 7 by enumeration, through the env's own payoff."""
+    env = Env(Config(n_agents=n_agents, min_cooperators=k, n_actions=n_actions, reward=reward, penalty=penalty))
+    gap = 0.0
+    for others in itertools.product(range(n_actions), repeat=n_agents - 1):
+        lazy = env.payoff(np.array([1, *others]))
+        coop = env.payoff(np.array([0, *others]))
+        gap += (lazy - coop) / n_actions ** (n_agents - 1)
+    return gap
+
+
+def test_eq5_boundary_is_the_papers_for_two_agents():
+    for p in (0.5, 2 / 3, 0.8, 0.9):
+        assert eq5_boundary(2, 2, p) == pytest.approx((2 * p - 1) / (1 - p))
+    assert eq5_boundary(2, 2, 2 / 3) == pytest.approx(1.0)  # A = 3: any P > R defeats Q_i
+    assert eq5_boundary(2, 1, 0.9) == -math.inf
+
+
+@pytest.mark.parametrize("n_agents,k", [(2, 2), (3, 2), (3, 3), (4, 3), (4, 4)])
+@pytest.mark.parametrize("n_actions", [2, 3, 5])
+def test_eq5_boundary_separates_the_sign_of_the_enumerated_gap(n_agents, k, n_actions):
+    """Just below the bound the lazy action is worth more to Q_i under uniform exploration, just above less."""
+    bound = eq5_boundary(n_agents, k, (n_actions - 1) / n_actions)
+    assert bound == pytest.approx((n_actions - 1) ** (k - 1) / math.comb(n_agents - 1, k - 1) - 1)
+    for ratio, sign in ((bound * 0.9 - 0.05, 1), (bound * 1.1 + 0.05, -1)):
+        if ratio <= 0:
+            continue
+        gap = lazy_minus_cooperate(n_agents, k, n_actions, reward=ratio, penalty=1.0)
+        assert np.sign(gap) == sign, (ratio, bound, gap)

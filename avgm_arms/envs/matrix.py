@@ -6,9 +6,9 @@ does: with k = N = 2 the paper's appendix table (Table 4). Every agent receives 
 repeats the game; the observation is ``[1, t / episode_limit]``, the state the same.
 
 By the paper's Eq. (5), individual utilities ``Q_i(tau_i, a_i)`` cannot represent the optimum when
-``R / P < (2 p_l - 1) / (1 - p_l)``, where ``p_l`` is the probability that the other agents do not all
-cooperate. Under uniform exploration with ``n_actions = 3`` and two agents ``p_l = 2/3``, so any
-``P > R`` defeats monotonic factorisation.
+``R / P < (2 p_l - 1) / (1 - p_l)``, where ``p_l`` is the probability that the other agent is lazy.
+Under uniform exploration with ``n_actions = 3`` and two agents ``p_l = 2/3``, so any ``P > R`` defeats
+monotonic factorisation; :func:`eq5_boundary` gives the bound for any N, k and p_l.
 
 Same ``infos`` contract as every task: every agent sees every other (``visible``), ``relative`` is zero,
 ``energy`` splits the penalty among the lone cooperators, ``success`` is "at least k cooperate", ``lone_lift`` marks agents that cooperated when the joint action was not all-cooperate.
@@ -16,6 +16,7 @@ Same ``infos`` contract as every task: every agent sees every other (``visible``
 
 from __future__ import annotations
 
+import math
 from typing import Literal
 
 import numpy as np
@@ -50,6 +51,26 @@ class Config(StrictModel):
         return self.n_agents if self.min_cooperators is None else self.min_cooperators
     episode_limit: int = Field(1, ge=1, description="plays per episode")
     seed: int | None = Field(None, ge=0, le=2**32 - 1, description="seed of the env's generator (the game is deterministic)")
+
+
+def eq5_boundary(n_agents: int, k: int, p_lazy: float) -> float:
+    """The R/P below which the paper's Eq. (5) predicts that ``Q_i(tau_i, a_i)`` prefers a lazy action.
+
+    The appendix's argument (its Eq. 7) for this game: agent i's utility averages the team reward over
+    the others' actions, each other agent lazy with probability ``p_lazy`` independently; i is lazy-greedy
+    when E[r(lazy, u_-i) - r(cooperate, u_-i)] > 0. With c the other cooperators, c ~ Bin(N - 1, 1 - p_l),
+    the difference is -(R + P) at c = k - 1, +P at c = 0 < k - 1 and 0 elsewhere, so the bound is
+    Pr(c = 0) / Pr(c = k - 1) - 1 = p_l^(k-1) / (C(N-1, k-1) (1 - p_l)^(k-1)) - 1: with N = k = 2 the
+    paper's (2 p_l - 1) / (1 - p_l). k = 1 never fails (returns -inf); under uniform exploration
+    p_l = (A - 1) / A and the bound is (A - 1)^(k-1) / C(N-1, k-1) - 1 (N = k = 2: A - 2).
+    """
+    if not 1 <= k <= n_agents or not 0.0 <= p_lazy <= 1.0:
+        raise ValueError(f"eq5_boundary: need 1 <= k <= n_agents and 0 <= p_lazy <= 1, got {n_agents=}, {k=}, {p_lazy=}")
+    if k == 1:
+        return -math.inf
+    if p_lazy == 1.0:
+        return math.inf
+    return (p_lazy / (1.0 - p_lazy)) ** (k - 1) / math.comb(n_agents - 1, k - 1) - 1.0
 
 
 class Env(TeamEnv):
