@@ -27,7 +27,8 @@ others go on. Then :mod:`avgm_arms.compare` writes ``OUT/table.md`` (final greed
 lone-lift rate and return per agent: interquartile mean with its 95% bootstrap interval, and every
 seed; one row per algorithm and cell, one column per grid key), ``OUT/curves.png`` (mean and 95%
 bootstrap band over seeds; one figure row per cell), with a grid ``OUT/final.png`` (final success
-rate, a panel per cell) and ``OUT/runs.csv`` (the tidy table) from the sweep's own runs (refused runs and runs elsewhere left out); the sweep adds
+rate, a panel per cell), with two grid axes ``OUT/heatmap.png`` (final success IQM over them, a map
+per algorithm) and ``OUT/runs.csv`` (the tidy table) from the sweep's own runs (refused runs and runs elsewhere left out); the sweep adds
 ``OUT/summaries.json``. Exit status 1 when a run failed or was refused.
 """
 
@@ -484,7 +485,8 @@ def tabulate(jobs: list[Job], out: Path, title: str, summaries: list[dict]) -> t
     (OUT/runs.csv). Refused runs and runs another process is writing are left out (their folders hold
     another config's or an unfinished run's numbers); an algorithm and cell without a run reads what
     became of its runs. Returns (table, code line)."""
-    from avgm_arms.compare import commit_note, final_table, group, load_sources, plot_curves, plot_final, write_tidy
+    from avgm_arms.compare import (commit_note, final_table, group, load_sources, plot_curves, plot_final,
+                                   plot_heatmap, write_tidy)
 
     state = {s["run"]: unfinished(s) for s in summaries}
     dirs = [j.run_dir for j in jobs if (j.run_dir / "metrics.csv").is_file()
@@ -507,8 +509,24 @@ def tabulate(jobs: list[Job], out: Path, title: str, summaries: list[dict]) -> t
         plot_curves(group(runs, ["algo"]), metrics, out / "curves.png", rows=keys or None, title=title)
         if keys:
             plot_final(group(runs, ["algo"]), metrics[0], out / "final.png", rows=keys, title=title)
+        axes = heatmap_axes(runs, keys)
+        if axes:
+            plot_heatmap(group(runs, ["algo"]), metrics[0], out / "heatmap.png", *axes, title=title)
         write_tidy(out / "runs.csv", runs)
     return text, (commit_note(runs) if runs else "Code: no finished run.\n")
+
+
+def heatmap_axes(runs, keys: list[str]) -> tuple[str, str] | None:
+    """The heat map's (x, y) for a grid: its first key and the first later key not paired with it value by
+    value (a --zip partner); None when there is no such pair."""
+    if len(keys) < 2:
+        return None
+    x = keys[0]
+    for y in keys[1:]:
+        pairs = {(r.key(x), r.key(y)) for r in runs}
+        if len(pairs) > max(len({p[0] for p in pairs}), len({p[1] for p in pairs})):
+            return x, y
+    return None
 
 
 COST_COLUMNS = (("wall_seconds", "wall s", 0), ("env_step_seconds", "env-step s", 0),
@@ -590,5 +608,7 @@ def sweep(config: str, algos: list[str], seeds: list[int], overrides: list[str],
     (out / "summaries.json").write_text(json.dumps(summaries, indent=1))
     print(text, end="")
     print(f"table: {out / 'table.md'}\ncurves: {out / 'curves.png'}\n"
-          + (f"final values: {out / 'final.png'}\n" if axes else "") + f"tidy table: {out / 'runs.csv'}")
+          + (f"final values: {out / 'final.png'}\n" if axes else "")
+          + (f"heat map: {out / 'heatmap.png'}\n" if (out / "heatmap.png").is_file() else "")
+          + f"tidy table: {out / 'runs.csv'}")
     return 1 if failed else 0

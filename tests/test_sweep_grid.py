@@ -8,6 +8,7 @@ import json
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from avgm_arms.config import ConfigError
@@ -124,8 +125,23 @@ def test_a_grid_sweep_tabulates_a_column_per_grid_key(grid_sweep):
     runs = {s["run"]: s for s in json.loads((out / "summaries.json").read_text())}
     assert runs["env.penalty=2,env.n_actions=3/qmix__0"]["cell"] == {"env.penalty": "2", "env.n_actions": "3"}
     assert (out / "curves.png").stat().st_size > 1000 and (out / "final.png").stat().st_size > 1000
+    assert (out / "heatmap.png").stat().st_size > 1000 and f"heat map: {out / 'heatmap.png'}" in printed
     tidy = (out / "runs.csv").read_text().splitlines()[0].split(",")
     assert "env.penalty" in tidy and "env.n_actions" in tidy
+
+
+def test_the_heat_map_takes_the_first_key_and_the_first_one_not_zipped_with_it():
+    from avgm_arms.compare import Run
+    from avgm_arms.sweep import heatmap_axes
+
+    def runs(cells):
+        return [Run(dict(c), np.zeros(1), {}) for c in cells]
+
+    grid = runs({"p": p, "n": n, "k": k} for p in ("0", "1") for n, k in (("2", "2"), ("4", "3")))
+    assert heatmap_axes(grid, ["p", "n", "k"]) == ("p", "n")
+    zipped = runs({"n": n, "k": k} for n, k in (("2", "2"), ("4", "3")))
+    assert heatmap_axes(zipped, ["n", "k"]) is None  # a --zip pair is one axis
+    assert heatmap_axes(grid, ["p"]) is None
 
 
 def test_a_grid_sweep_rerun_skips_every_cell_and_a_changed_cell_is_refused(grid_sweep, tmp_path):
