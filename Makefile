@@ -41,7 +41,7 @@ clean:
 # The tidy table of each study (results/STUDY/runs.csv), from its raw run folders. Those are not in
 # git: this runs where they are on disk (they are in git history up to the commit that untracked them).
 STUDIES := paper_baselines colift_2arms colift_2arms_P0 colift_2arms_seed2_diagnosis colift_avgm_v2 colift_avgm_v3 \
-	colift_more_arms grid matrix matrix_kofn transfer
+	colift_more_arms grid matrix matrix_kofn transfer landscape/eq5/matrix
 results-tables: $(VENV)/.installed
 	for s in $(STUDIES); do $(BIN)/avgm-arms compare results/$$s --csv results/$$s/runs.csv > /dev/null || exit 1; done
 
@@ -60,3 +60,4 @@ figures: $(VENV)/.installed
 	$(C) $(G) --where folder=runs_330k_upc16,runs_330k_gamma09,runs_330k_replayed_tie --where algo=avgm,qmix --by folder,algo --metric eval_lone_lift_rate --each-seed --title "Grid lift P = 0.3, lone attacks per agent-step" --png docs/figures/grid_lift_lone_attacks_by_seed.png
 	$(C) $(G) --where folder=runs_330k_gamma09,runs_330k_gamma09_tie03,runs_330k_gamma09_upc24 --where algo=avgm,qmix --by folder,algo --metric eval_return_per_agent --each-seed --target 49 --title "Grid lift P = 0.3, gamma 0.9, two or three updates per episode" --png docs/figures/grid_lift_upc24_by_seed.png
 	$(C) results/matrix_kofn/runs.csv --where folder=3agents/runs,k2of3/runs,k3of4/runs,k3of8/runs --by algo,avgm.encoder_pool --rows folder --metric eval_success_rate --title "k-of-N matrix games (avgm / blank: the paper's encoder)" --final-png docs/figures/matrix_kofn_success.png
+	$(BIN)/python tools/eq5_map.py results/landscape/eq5/matrix/runs.csv --config matrix --out results/landscape/eq5 --png docs/figures/eq5_matrix.png

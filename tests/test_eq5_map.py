@@ -43,7 +43,7 @@ def test_cells_agree_where_success_falls_inside_the_derived_region(tmp_path, cap
     assert "| (2, 2) | avgm | 4 | 3 of 4 | R/P=0.5, 2 lazy | - |" in text
     assert "| (2, 2) | vdn | 2 | 0.5 | 1 | fail | 2 | 0.00 |" in text
     assert "| (2, 2) | vdn | 1 | 0.5 | 0 | solve | 2 | 1.00 |" in text
-    assert (tmp_path / "o" / "eq5_2agents_k2.png").stat().st_size > 1000
+    assert (tmp_path / "o" / "eq5.png").stat().st_size > 1000
     assert (tmp_path / "o" / "runs.csv").is_file()
 
 

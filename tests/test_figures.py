@@ -6,6 +6,7 @@ from __future__ import annotations
 import re
 import shlex
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -17,15 +18,19 @@ SCREENSHOTS = ("recording_",)  # Rerun screenshots (tools/screenshot_rrd.py), no
 
 
 def figure_commands() -> list[list[str]]:
-    """The ``figures`` recipe of the Makefile, as compare argument lists (``$(C)``, ``$(G)`` expanded)."""
+    """The ``figures`` recipe of the Makefile as argument lists (``$(G)`` expanded): ``compare ...`` for a
+    ``$(C)`` line, ``tools/NAME.py ...`` for a ``$(BIN)/python tools/NAME.py`` line."""
     text = (ROOT / "Makefile").read_text()
     recipe = text.split("\nfigures:", 1)[1].split("\n\n", 1)[0].splitlines()[1:]
     variables = dict(re.findall(r"^(\w+) := (.*)$", text, re.M))
     commands = []
     for line in recipe:
         line = line.strip().replace("$(G)", variables["G"])
+        if line.startswith("$(BIN)/python tools/"):
+            commands.append(shlex.split(line.removeprefix("$(BIN)/python ")))
+            continue
         assert line.startswith("$(C) "), line
-        commands.append(shlex.split(line.removeprefix("$(C) ")))
+        commands.append(["compare", *shlex.split(line.removeprefix("$(C) "))])
     return commands
 
 
@@ -43,11 +48,16 @@ def test_every_docs_figure_is_rebuilt_from_the_tidy_tables_in_git(tmp_path, caps
     built = {}
     for argv in figure_commands():
         for i, arg in enumerate(argv):
-            if arg.startswith("results/"):
+            if arg.startswith("results/") and argv[i - 1] != "--out":
                 assert arg in tracked, f"{arg}: a figure's source must be a tidy table in git"
             if arg.startswith("docs/figures/"):
                 built[arg.removeprefix("docs/figures/")] = argv[i] = str(tmp_path / Path(arg).name)
-        assert main(["compare", *argv]) == 0
+            if argv[i - 1] == "--out":  # a tool's own tables go to the test's folder
+                argv[i] = str(tmp_path / "out")
+        if argv[0] == "compare":
+            assert main(argv) == 0
+        else:
+            subprocess.run([sys.executable, str(ROOT / argv[0]), *argv[1:]], cwd=ROOT, check=True, capture_output=True)
     capsys.readouterr()
     for name, path in built.items():
         assert Path(path).stat().st_size > 10_000, name

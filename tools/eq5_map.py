@@ -1,7 +1,7 @@
 """The paper's Eq. 5, measured: success over R/P and the number of lazy actions on the matrix games,
 a heat map per algorithm with the derived failure region hatched, and a table of where they agree.
 
-    python tools/eq5_map.py SWEEP_DIR_OR_CSV... --out results/landscape/eq5 [--metric eval_success_rate]
+    python tools/eq5_map.py SWEEP_DIR_OR_CSV... --out results/landscape/eq5 [--png F] [--metric eval_success_rate]
 
 The sweeps vary ``env.penalty`` (R/P = env.reward / env.penalty) and ``env.n_actions`` (A - 1 lazy
 actions, so p_l = (A - 1) / A under uniform exploration) on one or more matrix games, e.g.
@@ -42,9 +42,24 @@ def predicted_failure(run: Run) -> bool:
     return float(run.key("env.reward")) / float(run.key("env.penalty")) < eq5_boundary(n, k, (a - 1) / a)
 
 
-def annotate(runs: list[Run]) -> list[Run]:
-    """Give each run its R/P and lazy-action count as keys (the heat map's axes)."""
+NEEDED = ("env.task", "env.n_agents", "env.min_cooperators", "env.n_actions", "env.reward", "env.penalty")
+
+
+def annotate(runs: list[Run], config: str | None = None) -> list[Run]:
+    """Give each run its R/P and lazy-action count as keys (the heat map's axes). A tidy table keeps only
+    the keys that vary among its runs: the others come from ``config``, the config the sweep ran."""
+    base = {}
+    if config is not None:
+        from avgm_arms.compare import key_texts
+        from avgm_arms.run import load_config
+
+        base = key_texts(load_config(config, []).model_dump(mode="json"))
     for r in runs:
+        for key in NEEDED:
+            if key not in r.keys:
+                if key not in base:
+                    raise SystemExit(f"eq5_map: the runs do not say {key}; name the config they ran with --config")
+                r.keys[key] = base[key]
         if r.key("env.task") != "matrix":
             raise SystemExit(f"eq5_map: run {r.key('run')} is not a matrix game (env.task={r.key('env.task')})")
         penalty = float(r.key("env.penalty"))
@@ -53,18 +68,17 @@ def annotate(runs: list[Run]) -> list[Run]:
     return runs
 
 
-def report(runs: list[Run], metric: str, out: Path) -> str:
+def report(runs: list[Run], metric: str, png: Path) -> str:
+    """The agreement table and the cells, and one figure: a heat map per game and algorithm."""
     lines = ["| game (N, k) | algorithm | cells | agree with Eq. 5 | solved where predicted to fail | "
              "failed where predicted to solve |", "|---|---|---:|---:|---|---|"]
     cells = ["", "| game (N, k) | algorithm | lazy actions | R/P | bound | predicted | runs | IQM success |",
              "|---|---|---:|---:|---:|---|---:|---:|"]
+    panels: dict[str, list[Run]] = {}
     for game_runs in group(runs, ["env.n_agents", "env.min_cooperators"]).values():
         n, k = game_of(game_runs[0])
-        algos = group(game_runs, ["algo"])
-        plot_heatmap(algos, metric, out / f"eq5_{n}agents_k{k}.png", RATIO, LAZY, mark=predicted_failure,
-                     mark_label="Eq. 5 predicts Q_i lazy under uniform exploration",
-                     title=f"Matrix game, {n} agents, k = {k}", x_label="R / P", y_label=LAZY)
-        for algo, rs in algos.items():
+        for algo, rs in group(game_runs, ["algo"]).items():
+            panels[f"N = {n}, k = {k}: {algo}"] = rs
             xs, ys, grid, count = heatmap_cells(rs, RATIO, LAZY, metric)
             agree, against_fail, against_solve, total = 0, [], [], 0
             for j, yv in enumerate(ys):
@@ -85,24 +99,32 @@ def report(runs: list[Run], metric: str, out: Path) -> str:
                                  f"{count[j, i]} | {grid[j, i]:.2f} |")
             lines.append(f"| ({n}, {k}) | {algo} | {total} | {agree} of {total} | {'; '.join(against_fail) or '-'} | "
                          f"{'; '.join(against_solve) or '-'} |")
+    plot_heatmap(panels, metric, png, RATIO, LAZY, mark=predicted_failure,
+                 mark_label="where Eq. 5 predicts Q_i lazy under uniform exploration",
+                 title="Matrix games", x_label="R / P", y_label=LAZY)
     return "\n".join(lines + cells) + "\n"
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("sources", nargs="+", help="sweep folders, run folders or tidy tables of matrix-game runs")
-    ap.add_argument("--out", required=True, help="folder for eq5_*.png, table.md and runs.csv")
+    ap.add_argument("--out", required=True, help="folder for table.md (and runs.csv from run folders)")
+    ap.add_argument("--png", default=None, help="the heat maps here (default: OUT/eq5.png)")
     ap.add_argument("--metric", default="eval_success_rate")
+    ap.add_argument("--config", default=None, help="the config the runs were swept from (a tidy table leaves out "
+                    "the keys its runs share), e.g. matrix")
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    runs = annotate(load_sources(args.sources))
+    runs = annotate(load_sources(args.sources), args.config)
     if not runs:
         print("eq5_map: no runs in the sources", file=sys.stderr)
         return 2
     text = (f"# Eq. 5 measured ({len(runs)} runs; metric: final {args.metric}, IQM over seeds; solved: IQM >= "
-            f"{SOLVED})\n\nCommand: `python tools/eq5_map.py {' '.join(args.sources)} --out {args.out}`\n\n"
-            + report(runs, args.metric, out))
+            f"{SOLVED})\n\nCommand: `python tools/eq5_map.py {' '.join(args.sources)} --out {args.out}"
+            + (f" --png {args.png}" if args.png else "") + (f" --config {args.config}" if args.config else "")
+            + "`\n\n"
+            + report(runs, args.metric, Path(args.png) if args.png else out / "eq5.png"))
     (out / "table.md").write_text(text)
     if not any(Path(s).suffix == ".csv" for s in args.sources):
         write_tidy(out / "runs.csv", runs)
