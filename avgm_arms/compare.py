@@ -466,11 +466,12 @@ def plot_final(groups: dict[str, list[Run]], metric: str, path: Path, *, rows: l
     plt.close(fig)
 
 
-def heatmap_cells(runs: list[Run], x: str, y: str, metric: str) -> tuple[list[str], list[str], np.ndarray, np.ndarray]:
-    """The x and y values (in order of value), the IQM of ``metric``'s final values per (y, x) cell
-    (NaN: no run) and each cell's run count."""
-    xs = sorted({r.key(x) for r in runs}, key=_value_order)
-    ys = sorted({r.key(y) for r in runs}, key=_value_order)
+def heatmap_cells(runs: list[Run], x: str, y: str, metric: str, xs: list[str] | None = None,
+                  ys: list[str] | None = None) -> tuple[list[str], list[str], np.ndarray, np.ndarray]:
+    """The x and y values (in order of value; or the given ones), the IQM of ``metric``'s final values per
+    (y, x) cell (NaN: no run) and each cell's run count."""
+    xs = xs if xs is not None else sorted({r.key(x) for r in runs}, key=_value_order)
+    ys = ys if ys is not None else sorted({r.key(y) for r in runs}, key=_value_order)
     grid, count = np.full((len(ys), len(xs)), math.nan), np.zeros((len(ys), len(xs)), int)
     for j, yv in enumerate(ys):
         for i, xv in enumerate(xs):
@@ -493,8 +494,10 @@ def plot_heatmap(groups: dict[str, list[Run]], metric: str, path: Path, x: str, 
     import matplotlib.pyplot as plt
 
     every = [r for rs in groups.values() for r in rs]
-    vals = [r.final.get(metric, math.nan) for r in every]
-    lo, hi = np.nanmin(vals), np.nanmax(vals)
+    vals = [v for v in (r.final.get(metric, math.nan) for r in every) if not math.isnan(v)]
+    if not vals:
+        raise ConfigError(f"--heatmap: no run has a final value of '{metric}'")
+    lo, hi = min(vals), max(vals)
     if not hi > lo:
         hi = lo + 1.0
     names = list(groups)
@@ -508,7 +511,7 @@ def plot_heatmap(groups: dict[str, list[Run]], metric: str, path: Path, x: str, 
         ax.set_visible(False)
     image = None
     for ax, name in zip(axes.ravel(), names):
-        xs, ys, grid, count = heatmap_cells(groups[name], x, y, metric)
+        xs, ys, grid, count = heatmap_cells(groups[name], x, y, metric, xs_all, ys_all)  # one grid for every panel
         image = ax.imshow(grid, origin="lower", cmap="viridis", vmin=lo, vmax=hi, aspect="auto")
         for j, yv in enumerate(ys):
             for i, xv in enumerate(xs):
@@ -561,6 +564,8 @@ def compare(sources: Sequence[str | Path], by: str | None = "algo", metrics: str
     by_keys = parse_keys(by, runs, "--by")
     row_keys = parse_keys(rows, runs, "--rows")
     heat_keys = parse_keys(heatmap, runs, "--heatmap")
+    if heatmap is None and heatmap_png is not None:
+        raise ConfigError("--heatmap-png: name the two keys with --heatmap X,Y")
     if heatmap is not None:
         if len(heat_keys) != 2:
             raise ConfigError(f"--heatmap: expected two keys X,Y, got '{heatmap}'")
@@ -591,7 +596,8 @@ def compare(sources: Sequence[str | Path], by: str | None = "algo", metrics: str
         write_tidy(Path(tidy), runs)
     if not quiet:
         print(text, end="")
-        for label, path in (("curves", png), ("final values", final_png), ("heat map", heatmap_png), ("table", table),
+        for label, path in (("curves", png), ("final values", final_png),
+                            ("heat map", heatmap_png if heatmap is not None else None), ("table", table),
                             ("tidy table", tidy)):
             if path is not None:
                 print(f"{label}: {path}")

@@ -478,13 +478,13 @@ def unfinished(entry: dict) -> str:
     return ""
 
 
-def tabulate(jobs: list[Job], out: Path, title: str, summaries: list[dict]) -> tuple[str, str]:
+def tabulate(jobs: list[Job], out: Path, title: str, summaries: list[dict]) -> tuple[str, str, bool]:
     """The compare module's final-value table of the sweep's own runs, one row per algorithm and cell
     (``--by algo,KEY,...``: a column per grid key), its curves (OUT/curves.png: one figure row per
     cell), with a grid the final success rates (OUT/final.png: a panel per cell), and the tidy table
     (OUT/runs.csv). Refused runs and runs another process is writing are left out (their folders hold
     another config's or an unfinished run's numbers); an algorithm and cell without a run reads what
-    became of its runs. Returns (table, code line)."""
+    became of its runs. Returns (table, code line, whether OUT/heatmap.png was drawn)."""
     from avgm_arms.compare import (commit_note, final_table, group, load_sources, plot_curves, plot_final,
                                    plot_heatmap, write_tidy)
 
@@ -496,6 +496,7 @@ def tabulate(jobs: list[Job], out: Path, title: str, summaries: list[dict]) -> t
     keys = list(jobs[0].keys) if jobs else []
     by = ["algo", *keys]
     groups = group(runs, by)
+    heat = False
     text = final_table(groups, by, metrics) if runs else "| " + " | ".join([*by, "runs"]) + " |\n" + "|---" * (len(by) + 1) + "|\n"
     missing: dict[tuple[str, ...], list[str]] = {}
     for j in jobs:
@@ -509,23 +510,23 @@ def tabulate(jobs: list[Job], out: Path, title: str, summaries: list[dict]) -> t
         plot_curves(group(runs, ["algo"]), metrics, out / "curves.png", rows=keys or None, title=title)
         if keys:
             plot_final(group(runs, ["algo"]), metrics[0], out / "final.png", rows=keys, title=title)
-        axes = heatmap_axes(runs, keys)
+        axes = heatmap_axes([j.keys for j in jobs], keys)
         if axes:
             plot_heatmap(group(runs, ["algo"]), metrics[0], out / "heatmap.png", *axes, title=title)
+            heat = True
         write_tidy(out / "runs.csv", runs)
-    return text, (commit_note(runs) if runs else "Code: no finished run.\n")
+    return text, (commit_note(runs) if runs else "Code: no finished run.\n"), heat
 
 
-def heatmap_axes(runs, keys: list[str]) -> tuple[str, str] | None:
-    """The heat map's (x, y) for a grid: its first key and the first later key not paired with it value by
-    value (a --zip partner); None when there is no such pair."""
-    if len(keys) < 2:
-        return None
-    x = keys[0]
-    for y in keys[1:]:
-        pairs = {(r.key(x), r.key(y)) for r in runs}
-        if len(pairs) > max(len({p[0] for p in pairs}), len({p[1] for p in pairs})):
-            return x, y
+def heatmap_axes(cells: list[dict[str, str]], keys: list[str]) -> tuple[str, str] | None:
+    """The heat map's (x, y) for the planned cells (key -> value each): the first key with more than one
+    value and the first later one not paired with it value by value (a --zip partner); None without."""
+    varying = [k for k in keys if len({c[k] for c in cells}) > 1]
+    for i, x in enumerate(varying):
+        for y in varying[i + 1:]:
+            pairs = {(c[x], c[y]) for c in cells}
+            if len(pairs) > max(len({p[0] for p in pairs}), len({p[1] for p in pairs})):
+                return x, y
     return None
 
 
@@ -589,7 +590,7 @@ def sweep(config: str, algos: list[str], seeds: list[int], overrides: list[str],
         how = "table and plot rebuilt from the run directories"
     else:
         how = f"{where}; sweep wall time {time.time() - start:.0f} s"
-    table, code = tabulate(plan_jobs, out, stem, summaries)
+    table, code, heat = tabulate(plan_jobs, out, stem, summaries)
     cells = len({j.cell for j in plan_jobs})
     axes = "".join(f" x {k}" for k in (plan_jobs[0].keys if plan_jobs else {}))
     text = (f"# {stem}: {', '.join(algos)} x seeds {seeds}{axes}" + (f" ({cells} cells)" if axes else "") + "\n\n"
@@ -609,6 +610,6 @@ def sweep(config: str, algos: list[str], seeds: list[int], overrides: list[str],
     print(text, end="")
     print(f"table: {out / 'table.md'}\ncurves: {out / 'curves.png'}\n"
           + (f"final values: {out / 'final.png'}\n" if axes else "")
-          + (f"heat map: {out / 'heatmap.png'}\n" if (out / "heatmap.png").is_file() else "")
+          + (f"heat map: {out / 'heatmap.png'}\n" if heat else "")
           + f"tidy table: {out / 'runs.csv'}")
     return 1 if failed else 0

@@ -154,6 +154,7 @@ def test_heatmap_cells_are_the_iqm_of_each_cells_runs(tmp_path, capsys):
     (["--rows", "nosuch"], "--rows: 'nosuch' is not a key"),
     (["--heatmap", "env.penalty"], "--heatmap: expected two keys X,Y, got 'env.penalty'"),
     (["--heatmap", "env.penalty,env.n_arms"], "--heatmap: 'env.n_arms' is not a key"),
+    (["--heatmap-png", "h.png"], "--heatmap-png: name the two keys with --heatmap X,Y"),
 ])
 def test_bad_arguments_are_one_line_and_exit_2(tmp_path, capsys, argv, needle):
     fake_run(tmp_path / "runs" / "a0", "avgm", 0, 0.3, [0.0, 1.0])

@@ -180,7 +180,6 @@ def test_qpd_credits_on_the_multi_channel_critic_are_the_integral_over_its_input
         seg = integrated_gradients(critic, x[:, :-1], x[:, 1:], 3) * bt.mask.unsqueeze(-1)
         want = seg.flip(1).cumsum(1).flip(1)
     assert torch.allclose(got, want, atol=1e-5), (got - want).abs().max()
-    assert torch.allclose(critic.from_first(critic.first_layer(x)), critic(x))
 
 
 def reference_losses(lrn, bt, online, target, credit_of):

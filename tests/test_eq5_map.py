@@ -51,6 +51,29 @@ def test_the_hatched_cells_are_the_predicted_failures(tmp_path):
     """R = 1, P = 2 (R/P 0.5) with 3 actions (bound 1): hatched; P = 0.5 (R/P 2): not; 2 actions never."""
     for name, penalty, a in (("in", 2.0, 3), ("out", 0.5, 3), ("two", 2.0, 2)):
         matrix_run(tmp_path / name, "vdn", 0, penalty, a, 0.0)
-    runs = {r.key("run"): r for r in eq5_map.annotate(eq5_map.load_sources([tmp_path]))}
+    runs = {r.key("run"): r for r in eq5_map.annotate(eq5_map.load_sources([tmp_path]))[0]}
     assert [eq5_map.predicted_failure(runs[n]) for n in ("in", "out", "two")] == [True, False, False]
     assert runs["in"].key(eq5_map.RATIO) == "0.5" and runs["in"].key(eq5_map.LAZY) == "2"
+
+
+def test_a_penalty_of_zero_is_never_predicted_to_fail(tmp_path):
+    matrix_run(tmp_path / "p0", "vdn", 0, 0.0, 3, 1.0)
+    runs, _ = eq5_map.annotate(eq5_map.load_sources([tmp_path]))
+    assert runs[0].key(eq5_map.RATIO) == "inf" and not eq5_map.predicted_failure(runs[0])
+
+
+def test_a_tidy_table_takes_the_shared_keys_from_the_config_and_its_overrides(tmp_path, capsys):
+    """The tidy table keeps only varying keys: without --config the tool says which is missing (one line, exit
+    2); with --config matrix --set env.reward=2 it reads R = 2, so R/P = 1 at P = 2."""
+    for seed in range(2):
+        matrix_run(tmp_path / "s" / f"a{seed}", "vdn", seed, 2.0, 3, 0.0)
+    from avgm_arms.compare import compare
+
+    compare([tmp_path / "s"], tidy=tmp_path / "runs.csv", metrics="eval_success_rate", quiet=True)
+    csv_path = str(tmp_path / "runs.csv")
+    assert eq5_map.main([csv_path, "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "do not say env." in err and "--config" in err and len(err.splitlines()) == 1
+    assert eq5_map.main([csv_path, "--out", str(tmp_path / "o"), "--config", "matrix", "--set", "env.reward=2"]) == 0
+    text = (tmp_path / "o" / "table.md").read_text()
+    assert "env.reward=2" in text and "| (2, 2) | vdn | 2 | 1 | 1 | solve | 2 | 0.00 | 0.00, 0.00 |" in text

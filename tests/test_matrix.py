@@ -99,8 +99,9 @@ def test_eq5_boundary_separates_the_sign_of_the_enumerated_gap(n_agents, k, n_ac
     """Just below the bound the lazy action is worth more to Q_i under uniform exploration, just above less."""
     bound = eq5_boundary(n_agents, k, (n_actions - 1) / n_actions)
     assert bound == pytest.approx((n_actions - 1) ** (k - 1) / math.comb(n_agents - 1, k - 1) - 1)
-    for ratio, sign in ((bound * 0.9 - 0.05, 1), (bound * 1.1 + 0.05, -1)):
-        if ratio <= 0:
-            continue
-        gap = lazy_minus_cooperate(n_agents, k, n_actions, reward=ratio, penalty=1.0)
-        assert np.sign(gap) == sign, (ratio, bound, gap)
+    below, above = bound * 0.9 - 0.05, bound * 1.1 + 0.05
+    if below > 0:  # R > 0 and P > 0: a bound <= 0 has no payoff below it
+        assert lazy_minus_cooperate(n_agents, k, n_actions, reward=below, penalty=1.0) > 0, (below, bound)
+    for ratio in (above, 0.5 * above, 0.01):
+        if ratio > max(bound, 0.0):
+            assert lazy_minus_cooperate(n_agents, k, n_actions, reward=ratio, penalty=1.0) < 0, (ratio, bound)

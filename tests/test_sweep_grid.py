@@ -8,7 +8,6 @@ import json
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from avgm_arms.config import ConfigError
@@ -130,18 +129,16 @@ def test_a_grid_sweep_tabulates_a_column_per_grid_key(grid_sweep):
     assert "env.penalty" in tidy and "env.n_actions" in tidy
 
 
-def test_the_heat_map_takes_the_first_key_and_the_first_one_not_zipped_with_it():
-    from avgm_arms.compare import Run
+def test_the_heat_map_takes_the_first_varying_key_and_the_first_one_not_zipped_with_it():
     from avgm_arms.sweep import heatmap_axes
 
-    def runs(cells):
-        return [Run(dict(c), np.zeros(1), {}) for c in cells]
-
-    grid = runs({"p": p, "n": n, "k": k} for p in ("0", "1") for n, k in (("2", "2"), ("4", "3")))
+    grid = [{"p": p, "n": n, "k": k} for p in ("0", "1") for n, k in (("2", "2"), ("4", "3"))]
     assert heatmap_axes(grid, ["p", "n", "k"]) == ("p", "n")
-    zipped = runs({"n": n, "k": k} for n, k in (("2", "2"), ("4", "3")))
+    zipped = [{"n": n, "k": k} for n, k in (("2", "2"), ("4", "3"))]
     assert heatmap_axes(zipped, ["n", "k"]) is None  # a --zip pair is one axis
     assert heatmap_axes(grid, ["p"]) is None
+    single = [{"s": "1", **c} for c in grid]  # a one-value key is no axis
+    assert heatmap_axes(single, ["s", "p", "n", "k"]) == ("p", "n")
 
 
 def test_a_grid_sweep_rerun_skips_every_cell_and_a_changed_cell_is_refused(grid_sweep, tmp_path):

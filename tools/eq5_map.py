@@ -2,6 +2,7 @@
 a heat map per algorithm with the derived failure region hatched, and a table of where they agree.
 
     python tools/eq5_map.py SWEEP_DIR_OR_CSV... --out results/landscape/eq5 [--png F] [--metric eval_success_rate]
+        [--config NAME [--set KEY=VALUE ...]]
 
 The sweeps vary ``env.penalty`` (R/P = env.reward / env.penalty) and ``env.n_actions`` (A - 1 lazy
 actions, so p_l = (A - 1) / A under uniform exploration) on one or more matrix games, e.g.
@@ -18,15 +19,17 @@ QMIX); it is drawn on every algorithm's map so that the ones built to escape it 
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 from pathlib import Path
 
-from avgm_arms.compare import Run, group, heatmap_cells, load_sources, plot_heatmap, write_tidy
+from avgm_arms.compare import Run, group, heatmap_cells, key_texts, load_sources, plot_heatmap, write_tidy
+from avgm_arms.config import ConfigError
 from avgm_arms.envs.matrix import eq5_boundary
 
 RATIO, LAZY = "R/P", "lazy actions (A - 1)"
 SOLVED = 0.5  # IQM success at or above this counts as solved
+TIE = 1e-9  # R/P within this of the bound is on it (Eq. 7's difference is 0: not predicted to fail)
+NEEDED = ("env.task", "env.n_agents", "env.min_cooperators", "env.n_actions", "env.reward", "env.penalty")
 
 
 def game_of(run: Run) -> tuple[int, int]:
@@ -35,45 +38,51 @@ def game_of(run: Run) -> tuple[int, int]:
     return n, int(k) if k else n
 
 
-def predicted_failure(run: Run) -> bool:
-    """Eq. 5 at uniform exploration: R/P below the bound for this game and action count."""
+def prediction(run: Run) -> tuple[float, float, bool]:
+    """(R/P, Eq. 5's bound at uniform exploration, predicted to fail) for a run's game; P = 0: R/P = inf."""
     n, k = game_of(run)
     a = int(run.key("env.n_actions"))
-    return float(run.key("env.reward")) / float(run.key("env.penalty")) < eq5_boundary(n, k, (a - 1) / a)
+    reward, penalty = float(run.key("env.reward")), float(run.key("env.penalty"))
+    ratio = reward / penalty if penalty > 0 else float("inf")
+    bound = eq5_boundary(n, k, (a - 1) / a)
+    return ratio, bound, ratio < bound - TIE
 
 
-NEEDED = ("env.task", "env.n_agents", "env.min_cooperators", "env.n_actions", "env.reward", "env.penalty")
+def predicted_failure(run: Run) -> bool:
+    return prediction(run)[2]
 
 
-def annotate(runs: list[Run], config: str | None = None) -> list[Run]:
+def annotate(runs: list[Run], config: str | None = None, overrides: list[str] = ()) -> tuple[list[Run], dict]:
     """Give each run its R/P and lazy-action count as keys (the heat map's axes). A tidy table keeps only
-    the keys that vary among its runs: the others come from ``config``, the config the sweep ran."""
-    base = {}
+    the keys that vary among its runs: the others come from ``config`` with the sweep's ``overrides``, the
+    config the runs were swept from. Returns the runs and the values filled in that way."""
+    base: dict[str, str] = {}
     if config is not None:
-        from avgm_arms.compare import key_texts
         from avgm_arms.run import load_config
 
-        base = key_texts(load_config(config, []).model_dump(mode="json"))
+        base = key_texts(load_config(config, list(overrides)).model_dump(mode="json"))
+    filled: dict[str, str] = {}
     for r in runs:
         for key in NEEDED:
             if key not in r.keys:
                 if key not in base:
-                    raise SystemExit(f"eq5_map: the runs do not say {key}; name the config they ran with --config")
-                r.keys[key] = base[key]
+                    raise ConfigError(f"eq5_map: the runs do not say {key}; name the config they were swept from "
+                                      "(--config NAME [--set KEY=VALUE ...])")
+                r.keys[key] = filled[key] = base[key]
         if r.key("env.task") != "matrix":
-            raise SystemExit(f"eq5_map: run {r.key('run')} is not a matrix game (env.task={r.key('env.task')})")
-        penalty = float(r.key("env.penalty"))
-        r.keys[RATIO] = f"{float(r.key('env.reward')) / penalty:g}" if penalty > 0 else "inf"
+            raise ConfigError(f"eq5_map: run {r.key('run')} is not a matrix game (env.task={r.key('env.task')})")
+        ratio = prediction(r)[0]
+        r.keys[RATIO] = f"{ratio:g}"
         r.keys[LAZY] = str(int(r.key("env.n_actions")) - 1)
-    return runs
+    return runs, filled
 
 
 def report(runs: list[Run], metric: str, png: Path) -> str:
     """The agreement table and the cells, and one figure: a heat map per game and algorithm."""
     lines = ["| game (N, k) | algorithm | cells | agree with Eq. 5 | solved where predicted to fail | "
              "failed where predicted to solve |", "|---|---|---:|---:|---|---|"]
-    cells = ["", "| game (N, k) | algorithm | lazy actions | R/P | bound | predicted | runs | IQM success |",
-             "|---|---|---:|---:|---:|---|---:|---:|"]
+    cells = ["", "| game (N, k) | algorithm | lazy actions | R/P | bound | predicted | runs | IQM success | per run |",
+             "|---|---|---:|---:|---:|---|---:|---:|---|"]
     panels: dict[str, list[Run]] = {}
     for game_runs in group(runs, ["env.n_agents", "env.min_cooperators"]).values():
         n, k = game_of(game_runs[0])
@@ -83,11 +92,10 @@ def report(runs: list[Run], metric: str, png: Path) -> str:
             agree, against_fail, against_solve, total = 0, [], [], 0
             for j, yv in enumerate(ys):
                 for i, xv in enumerate(xs):
+                    cell = [r for r in rs if r.key(RATIO) == xv and r.key(LAZY) == yv]
                     if not count[j, i]:
                         continue
-                    a = int(yv) + 1
-                    bound = eq5_boundary(n, k, (a - 1) / a)
-                    fail = float(xv) < bound
+                    _, bound, fail = prediction(cell[0])
                     solved = grid[j, i] >= SOLVED
                     total += 1
                     agree += solved != fail
@@ -95,8 +103,9 @@ def report(runs: list[Run], metric: str, png: Path) -> str:
                         against_fail.append(f"R/P={xv}, {yv} lazy")
                     if not fail and not solved:
                         against_solve.append(f"R/P={xv}, {yv} lazy")
+                    seeds = ", ".join(f"{r.final.get(metric, float('nan')):.2f}" for r in cell)
                     cells.append(f"| ({n}, {k}) | {algo} | {yv} | {xv} | {bound:g} | {'fail' if fail else 'solve'} | "
-                                 f"{count[j, i]} | {grid[j, i]:.2f} |")
+                                 f"{count[j, i]} | {grid[j, i]:.2f} | {seeds} |")
             lines.append(f"| ({n}, {k}) | {algo} | {total} | {agree} of {total} | {'; '.join(against_fail) or '-'} | "
                          f"{'; '.join(against_solve) or '-'} |")
     plot_heatmap(panels, metric, png, RATIO, LAZY, mark=predicted_failure,
@@ -113,18 +122,26 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--metric", default="eval_success_rate")
     ap.add_argument("--config", default=None, help="the config the runs were swept from (a tidy table leaves out "
                     "the keys its runs share), e.g. matrix")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="with --config: the sweep's overrides (repeatable)")
     args = ap.parse_args(argv)
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    runs = annotate(load_sources(args.sources), args.config)
-    if not runs:
-        print("eq5_map: no runs in the sources", file=sys.stderr)
+    try:
+        runs, filled = annotate(load_sources(args.sources), args.config, args.set)
+        if not runs:
+            raise ConfigError("eq5_map: the sources hold no run")
+        command = (f"python tools/eq5_map.py {' '.join(args.sources)} --out {args.out}"
+                   + (f" --png {args.png}" if args.png else "") + (f" --config {args.config}" if args.config else "")
+                   + "".join(f" --set {kv}" for kv in args.set))
+        shared = ", ".join(f"{k}={v or 'null'}" for k, v in sorted(filled.items()))
+        text = (f"# Eq. 5 measured ({len(runs)} runs; metric: final {args.metric}, IQM over seeds; solved: IQM >= "
+                f"{SOLVED})\n\nCommand: `{command}`\n\n"
+                + (f"Keys the runs share, from the config: {shared}.\n\n" if shared else "")
+                + report(runs, args.metric, Path(args.png) if args.png else out / "eq5.png"))
+    except ConfigError as e:
+        print(e, file=sys.stderr)
         return 2
-    text = (f"# Eq. 5 measured ({len(runs)} runs; metric: final {args.metric}, IQM over seeds; solved: IQM >= "
-            f"{SOLVED})\n\nCommand: `python tools/eq5_map.py {' '.join(args.sources)} --out {args.out}"
-            + (f" --png {args.png}" if args.png else "") + (f" --config {args.config}" if args.config else "")
-            + "`\n\n"
-            + report(runs, args.metric, Path(args.png) if args.png else out / "eq5.png"))
+    out.mkdir(parents=True, exist_ok=True)
     (out / "table.md").write_text(text)
     if not any(Path(s).suffix == ".csv" for s in args.sources):
         write_tidy(out / "runs.csv", runs)
