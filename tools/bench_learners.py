@@ -48,6 +48,8 @@ from avgm_arms.run import resolve_config
 CPU_TIME = True  # process CPU time: robust to other processes sharing the machine (one torch thread)
 
 
+DEFAULT_ALGOS = ["avgm", "qmix"]  # --presets: the learners timed beside QMIX unless --algos says
+
 def make_batch(info: EnvInfo, b: int, seed: int = 0) -> EpisodeBatch:
     g = torch.Generator().manual_seed(seed)
     t, n = info.episode_limit, info.n_agents
@@ -216,9 +218,6 @@ def time_presets(paths: list[str], repeats: int, reference: bool,
     return out
 
 
-ap_default_algos = ["avgm", "qmix"]
-
-
 def presets_report(args) -> str:
     res = time_presets(args.presets, args.repeats, args.reference, tuple(args.algos))
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
@@ -234,7 +233,7 @@ def presets_report(args) -> str:
         "",
         "Command: `python tools/bench_learners.py --presets " + " ".join(args.presets)
         + (" --reference" if args.reference else "") + f" --repeats {args.repeats}"
-        + (f" --algos {' '.join(args.algos)}" if args.algos != ap_default_algos else "")
+        + (f" --algos {' '.join(args.algos)}" if args.algos != DEFAULT_ALGOS else "")
         + (" --wall" if args.wall else "") + (" --malloc default" if args.malloc == "default" else "")
         + (f" --out {args.out}" if args.out != "results/bench_learners.md" else "") + "`",
         "",
@@ -264,7 +263,7 @@ def main() -> None:
     ap.add_argument("--rnn", action="store_true", help="GRU agent networks for every learner")
     ap.add_argument("--presets", nargs="+", metavar="CONFIG",
                     help="time AVGM and QMIX on a batch collected from each run config's env instead")
-    ap.add_argument("--algos", nargs="+", choices=sorted(ALGOS), default=list(ap_default_algos),
+    ap.add_argument("--algos", nargs="+", choices=sorted(ALGOS), default=list(DEFAULT_ALGOS),
                     help="with --presets: the learners to time beside QMIX")
     ap.add_argument("--reference", action="store_true",
                     help="with --presets: also the AVGM update before issue #24 (tests/avgm_reference.py)")

@@ -92,9 +92,9 @@ def report(runs: list[Run], metric: str, png: Path) -> str:
             agree, against_fail, against_solve, total = 0, [], [], 0
             for j, yv in enumerate(ys):
                 for i, xv in enumerate(xs):
-                    cell = [r for r in rs if r.key(RATIO) == xv and r.key(LAZY) == yv]
                     if not count[j, i]:
                         continue
+                    cell = [r for r in rs if r.key(RATIO) == xv and r.key(LAZY) == yv]
                     _, bound, fail = prediction(cell[0])
                     solved = grid[j, i] >= SOLVED
                     total += 1
