@@ -41,7 +41,8 @@ clean:
 # The tidy table of each study (results/STUDY/runs.csv), from its raw run folders. Those are not in
 # git: this runs where they are on disk (they are in git history up to the commit that untracked them).
 STUDIES := paper_baselines colift_2arms colift_2arms_P0 colift_2arms_seed2_diagnosis colift_avgm_v2 colift_avgm_v3 \
-	colift_more_arms grid matrix matrix_kofn transfer landscape/eq5/matrix
+	colift_more_arms grid matrix matrix_kofn transfer landscape/eq5/matrix \
+	landscape/eq5/matrix_3agents
 results-tables: $(VENV)/.installed
 	for s in $(STUDIES); do $(BIN)/avgm-arms compare results/$$s --csv results/$$s/runs.csv > /dev/null || exit 1; done
 
@@ -62,3 +63,4 @@ figures: $(VENV)/.installed
 	$(C) results/matrix_kofn/runs.csv --where folder=3agents/runs,k2of3/runs,k3of4/runs,k3of8/runs --by algo,avgm.encoder_pool --rows folder --metric eval_success_rate --title "k-of-N matrix games (avgm / blank: the paper's encoder)" --final-png docs/figures/matrix_kofn_success.png
 	$(C) results/paper_baselines/runs.csv $(G) --where folder=grid_lift,runs_330k_gamma09_upc24 --by algo --metric eval_return_per_agent --target 49 --title "Grid lift P = 0.3, 330k, gamma 0.9, three updates per episode" --png docs/figures/grid_lift_comparison_set.png
 	$(BIN)/python tools/eq5_map.py results/landscape/eq5/matrix/runs.csv --config matrix --out results/landscape/eq5 --png docs/figures/eq5_matrix.png
+	$(BIN)/python tools/eq5_map.py results/landscape/eq5/matrix_3agents/runs.csv --config matrix_3agents --out results/landscape/eq5/3agents --png docs/figures/eq5_matrix_3agents.png
