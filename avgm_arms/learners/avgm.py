@@ -224,11 +224,17 @@ class AVGMLearner(Learner):
 
         att: the encoder's attention for these agents; idx (..., N, K) their chosen neighbours.
         """
-        acts = candidate_actions(neighbour_actions(idx, lazy), self.n_actions)  # (..., N, C, K)
+        return self.candidates_of(att, neighbour_actions(idx, lazy), z_replayed)
+
+    @torch.no_grad()
+    def candidates_of(self, att: Attended, neighbour_lazy: torch.Tensor,
+                      z_replayed: torch.Tensor | None = None) -> torch.Tensor:
+        """:meth:`candidate_categories` from the neighbours' lazy actions (..., K) of any rows (...)."""
+        acts = candidate_actions(neighbour_lazy, self.n_actions)  # (..., C, K)
         logits = self.nets["encoder"].logits(att, acts)
-        if self.cfg.avgm.encoder_output == "continuous":  # codes (..., N, C, Z)
+        if self.cfg.avgm.encoder_output == "continuous":  # codes (..., C, Z)
             z = tanh_(logits)  # tanh(logits), the candidates' many codes computed in place
-        else:  # categories (..., N, C)
+        else:  # categories (..., C)
             z = self.code(logits)
         if z_replayed is None:
             return z
@@ -244,14 +250,32 @@ class AVGMLearner(Learner):
         return ok if ok.any() else torch.ones_like(ok)
 
     def search(self, feat: torch.Tensor, lazy: torch.Tensor, att: Attended, idx: torch.Tensor,
-               z_replayed: torch.Tensor | None = None):
+               z_replayed: torch.Tensor | None = None, rows: torch.Tensor | None = None):
         """Greedy marginal contribution phi* (..., N, A) and z* (..., N) with the configured search,
         from the critic trunk's features feat (..., N, F): Q_coll is evaluated only at the candidate
-        categories (every category for ``z_search=usage``)."""
+        categories (every category for ``z_search=usage``).
+
+        rows (..., N) bool: search only there (phi* and z* are 0 elsewhere). The update passes the
+        rows where phi* is used (a team, a real step): the search costs per row, and after a task is
+        solved most of a batch of short episodes padded to its longest is padding."""
+        nl = neighbour_actions(idx, lazy)  # (..., N, K): each neighbour's lazy action
+        if rows is None:
+            return self.search_rows(feat, lazy, att, nl, z_replayed)
+        phi_r, z_r = self.search_rows(feat[rows], lazy[rows], att[rows], nl[rows],
+                                      None if z_replayed is None else z_replayed[rows])
+        phi = phi_r.new_zeros(*lazy.shape, phi_r.shape[-1])
+        phi[rows] = phi_r
+        z_star = z_r.new_zeros(*lazy.shape, *z_r.shape[1:])
+        z_star[rows] = z_r
+        return phi, z_star
+
+    def search_rows(self, feat: torch.Tensor, lazy: torch.Tensor, att: Attended, neighbour_lazy: torch.Tensor,
+                    z_replayed: torch.Tensor | None = None):
+        """:meth:`search` on rows (...) of any shape: feat (..., F), lazy (...), neighbour_lazy (..., K)."""
         by, head = self.cfg.avgm.z_star, self.nets["coll_head"]
         if self.cfg.avgm.z_search == "usage":
             return greedy_marginal(head.all(feat), lazy, self.allowed(), by=by)
-        cand = self.candidate_categories(att, idx, lazy, z_replayed)
+        cand = self.candidates_of(att, neighbour_lazy, z_replayed)
         tie = self.cfg.avgm.replayed_tie if z_replayed is not None else 0.0
         return greedy_over_candidates(head.at(feat, cand), cand, lazy, by, last_tie=tie)
 
@@ -353,7 +377,8 @@ class AVGMLearner(Learner):
             if c.credit == "actual":
                 phi = marginal(head(feat_d, z_idx), lazy)
             else:
-                phi, z_star = self.search(feat_d, lazy, att[:, :-1].detach(), idx[:, :-1], z_idx)
+                phi, z_star = self.search(feat_d, lazy, att[:, :-1].detach(), idx[:, :-1], z_idx,
+                                          rows=team_rows > 0)
                 if c.credit == "none":
                     phi = head(feat_d, z_star)
             target_p = torch.where(team[:, :-1].unsqueeze(-1), phi, alone_d)  # (B, T, N, A)
