@@ -369,6 +369,13 @@ def facets(groups: dict[str, list[Run]], keys: list[str]) -> list[str]:
     return list(dict.fromkeys(facet(r, keys) for r in runs))
 
 
+def shared_axes(rows: list[str] | None) -> bool:
+    """Whether a figure's panels share their axes: not when they are different tasks (``env.task`` a
+    ``rows`` key), whose budgets and returns differ by orders of magnitude (co-lift 16k steps and returns
+    near 1, the grid 330k and returns near 70)."""
+    return not rows or "env.task" not in rows
+
+
 def plot_curves(groups: dict[str, list[Run]], metrics: list[str], path: Path, *, each_seed: bool = False,
                 rows: list[str] | None = None, target: float | None = None, title: str = "") -> None:
     import matplotlib
@@ -389,7 +396,8 @@ def plot_curves(groups: dict[str, list[Run]], metrics: list[str], path: Path, *,
     ncol = min(len(names), 3) or 1
     legend_in = 0.3 + 0.22 * (1 + (len(names) - 1) // ncol)  # inches under the panels for the legend
     height = 3.1 * n_rows + legend_in
-    fig, axes = plt.subplots(n_rows, n_cols, figsize=(4.4 * n_cols, height), squeeze=False, sharex=True)
+    fig, axes = plt.subplots(n_rows, n_cols, figsize=(4.4 * n_cols, height), squeeze=False,
+                             sharex=shared_axes(rows))
     for ax, (metric, part) in zip(axes.ravel(), panels):
         for name, runs in groups.items():
             if each_seed:
@@ -440,7 +448,7 @@ def plot_final(groups: dict[str, list[Run]], metric: str, path: Path, *, rows: l
     n_cols = min(len(values), 4)  # panels wrap after four a row
     n_rows = -(-len(values) // n_cols)
     fig, axes = plt.subplots(n_rows, n_cols, figsize=(0.55 * len(names) * n_cols + 1.5 * n_cols + 1, 3.8 * n_rows),
-                             squeeze=False, sharey=True)
+                             squeeze=False, sharey=shared_axes(rows))
     for ax in axes.ravel()[len(values):]:
         ax.set_visible(False)
     for ax, part in zip(axes.ravel(), values):

@@ -11,7 +11,7 @@ import pytest
 import yaml
 
 from avgm_arms.cli import main
-from avgm_arms.compare import (bootstrap_ci, compare, heatmap_cells, iqm, load_sources, mean_band, read_tidy,
+from avgm_arms.compare import (bootstrap_ci, shared_axes, compare, heatmap_cells, iqm, load_sources, mean_band, read_tidy,
                                varying_keys, write_tidy)
 
 
@@ -172,3 +172,9 @@ def test_bad_sources_are_one_line_and_exit_2(tmp_path, capsys):
         assert main(["compare", str(src)]) == 2
         err = capsys.readouterr().err.strip()
         assert needle in err and len(err.splitlines()) == 1, err
+
+
+def test_panels_of_different_tasks_do_not_share_axes():
+    # co-lift (16k steps, returns near 1) beside the grid (330k, returns near 70): shared axes flatten one
+    assert not shared_axes(["env.task"]) and not shared_axes(["folder", "env.task"])
+    assert shared_axes(None) and shared_axes(["folder"])
