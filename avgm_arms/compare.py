@@ -561,14 +561,19 @@ def compare(sources: Sequence[str | Path], by: str | None = "algo", metrics: str
             table: str | Path | None = None, tidy: str | Path | None = None, each_seed: bool = False,
             rows: str | None = None, target: float | None = None, title: str = "", reps: int = 2000,
             final_png: str | Path | None = None, heatmap: str | None = None,
-            heatmap_png: str | Path | None = None, quiet: bool = False) -> str:
-    """The command: returns (and unless ``quiet`` prints) the final-value table with its code line."""
+            heatmap_png: str | Path | None = None, quiet: bool = False, finished: bool = False) -> str:
+    """The command: returns (and unless ``quiet`` prints) the final-value table with its code line.
+    ``finished``: leave out the runs without a final evaluation (stopped, or still running)."""
     if not sources:
         raise ConfigError("compare: name at least one run directory, folder of runs or tidy table")
     runs = load_sources(sources)
     if not runs:
         raise ConfigError("compare: the sources hold no run with metrics")
     runs = select(runs, list(where))
+    if finished:
+        runs = [r for r in runs if not r.stopped]
+        if not runs:
+            raise ConfigError("compare --finished: none of the selected runs finished")
     by_keys = parse_keys(by, runs, "--by")
     row_keys = parse_keys(rows, runs, "--rows")
     heat_keys = parse_keys(heatmap, runs, "--heatmap")

@@ -11,6 +11,7 @@ import pytest
 import yaml
 
 from avgm_arms.cli import main
+from avgm_arms.config import ConfigError
 from avgm_arms.compare import (bootstrap_ci, shared_axes, compare, heatmap_cells, iqm, load_sources, mean_band, read_tidy,
                                varying_keys, write_tidy)
 
@@ -111,6 +112,11 @@ def test_tidy_table_round_trip_and_final_values(tmp_path):
     assert "| 4 | 0.625 [" in row and "| 0.500, 1.000, 0.750, 0.250 |" in row and "| 99 |" in row
     assert "0.200 (stopped at 3k)" in a and "none recorded" in a
     assert "1 of 5 runs record no commit" in a
+    for source in (tmp_path / "study", tidy):  # --finished: the stopped run is left out, from folders and tables
+        done = compare([source], by="folder,algo", metrics="eval_success_rate", quiet=True, finished=True)
+        assert "| p0 |" not in done and "stopped" not in done and "| p03 | avgm |" in done
+    with pytest.raises(ConfigError, match="none of the selected runs finished"):
+        compare([tidy], where=["folder=p0"], quiet=True, finished=True)
 
 
 def test_compare_writes_curves_table_and_tidy_table(tmp_path, capsys):
