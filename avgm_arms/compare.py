@@ -513,8 +513,10 @@ def plot_heatmap(groups: dict[str, list[Run]], metric: str, path: Path, x: str, 
     n_rows = -(-len(names) // n_cols)
     xs_all, ys_all, _, _ = heatmap_cells(every, x, y, metric)
     w = max(3.2, 0.62 * len(xs_all) + 1.4)
-    fig, axes = plt.subplots(n_rows, n_cols, figsize=(w * n_cols + 1.2, (0.5 * len(ys_all) + 1.4) * n_rows + 0.6),
-                             squeeze=False)
+    height = 0.5 * len(ys_all) + 1.4  # per row of panels
+    # a row's title and the x label above it need about 0.8 in between the panels, whatever their height
+    fig, axes = plt.subplots(n_rows, n_cols, figsize=(w * n_cols + 1.2, height * n_rows + 0.6), squeeze=False,
+                             gridspec_kw={"hspace": 0.8 / max(height - 0.8, 0.5)})
     for ax in axes.ravel()[len(names):]:
         ax.set_visible(False)
     image = None
