@@ -48,6 +48,7 @@ COLIFT_MAP := results/landscape/colift_2arms results/landscape/ring3_p03 results
 results-tables: $(VENV)/.installed
 	for s in $(STUDIES); do $(BIN)/avgm-arms compare results/$$s --csv results/$$s/runs.csv > /dev/null || exit 1; done
 	$(BIN)/avgm-arms compare $(COLIFT_MAP) --finished --by env.n_arms,env.penalty,algo --metric eval_success_rate,eval_return_per_agent,eval_lone_lift_rate --table results/landscape/colift_map.md --csv results/landscape/colift_map.csv > /dev/null
+	$(BIN)/avgm-arms compare results/landscape/ring3_p1_32k --finished --by algo --metric eval_success_rate,eval_return_per_agent,eval_lone_lift_rate --table results/landscape/ring3_p1_32k.md --csv results/landscape/ring3_p1_32k.csv > /dev/null
 
 # Every results figure of the docs, each one command over the tidy tables in git (tests/test_figures.py
 # runs these lines).
