@@ -47,11 +47,13 @@ STUDIES := paper_baselines colift_2arms colift_2arms_P0 colift_2arms_seed2_diagn
 COLIFT_MAP := results/landscape/colift_2arms results/landscape/ring3_p03 results/landscape/ring3_p1 results/landscape/ring4_p03 results/colift_avgm_v3/4arms_48k_alone_separate_all results/landscape/ring3_p3
 # the beam's cells: their own table (n_arms means another layout there)
 BEAM_MAP := results/landscape/beam4_p03 results/landscape/beam4_p1
+# the columns of the map's tables: final success, return and lone lifts of finished runs
+MAP_METRICS := --finished --metric eval_success_rate,eval_return_per_agent,eval_lone_lift_rate
 results-tables: $(VENV)/.installed
 	for s in $(STUDIES); do $(BIN)/avgm-arms compare results/$$s --csv results/$$s/runs.csv > /dev/null || exit 1; done
-	$(BIN)/avgm-arms compare $(COLIFT_MAP) --finished --by env.n_arms,env.penalty,algo --metric eval_success_rate,eval_return_per_agent,eval_lone_lift_rate --table results/landscape/colift_map.md --csv results/landscape/colift_map.csv > /dev/null
-	$(BIN)/avgm-arms compare $(BEAM_MAP) --finished --by env.n_arms,env.penalty,algo --metric eval_success_rate,eval_return_per_agent,eval_lone_lift_rate --table results/landscape/beam_map.md --csv results/landscape/beam_map.csv > /dev/null
-	$(BIN)/avgm-arms compare results/landscape/ring3_p1_32k --finished --by algo --metric eval_success_rate,eval_return_per_agent,eval_lone_lift_rate --table results/landscape/ring3_p1_32k.md --csv results/landscape/ring3_p1_32k.csv > /dev/null
+	$(BIN)/avgm-arms compare $(COLIFT_MAP) --by env.n_arms,env.penalty,algo $(MAP_METRICS) --table results/landscape/colift_map.md --csv results/landscape/colift_map.csv > /dev/null
+	$(BIN)/avgm-arms compare $(BEAM_MAP) --by env.n_arms,env.penalty,algo $(MAP_METRICS) --table results/landscape/beam_map.md --csv results/landscape/beam_map.csv > /dev/null
+	$(BIN)/avgm-arms compare results/landscape/ring3_p1_32k --by algo $(MAP_METRICS) --table results/landscape/ring3_p1_32k.md --csv results/landscape/ring3_p1_32k.csv > /dev/null
 
 # Every results figure of the docs, each one command over the tidy tables in git (tests/test_figures.py
 # runs these lines).
