@@ -1,7 +1,7 @@
 """Learner update speed: time of one update of every algorithm on the same batch, for several N.
 
     .venv/bin/python tools/bench_learners.py [--agents 2 4 8 12] [--batch 32] [--steps 25] [--repeats 10]
-        [--rnn] [--components] [--flops]
+        [--rnn] [--components] [--flops] [--avgm KEY=VALUE ...]
     .venv/bin/python tools/bench_learners.py --presets configs/grid_lift_330k_gamma09_upc24.yaml
         configs/colift_2arms.yaml [--reference] [--repeats 20] [--out F]
 
@@ -37,6 +37,7 @@ import torch
 from torch.utils.flop_counter import FlopCounterMode
 
 from avgm_arms.buffer import EpisodeBatch
+from avgm_arms.config import ConfigError, parse_overrides
 from avgm_arms.envs.base import EnvInfo
 from avgm_arms.learners import ALGOS
 from avgm_arms.learners.base import keep_freed_memory
@@ -67,11 +68,15 @@ def make_batch(info: EnvInfo, b: int, seed: int = 0) -> EpisodeBatch:
 
 
 RNN = False  # GRU agent networks for every learner (--rnn)
+AVGM_SET: dict = {}  # avgm config options for the AVGM learner (--avgm KEY=VALUE ...)
 
 
 def make_learner(algo: str, info: EnvInfo):
     torch.manual_seed(0)
-    return ALGOS[algo](info, resolve_config({"algo": algo, "env": {"task": "matrix"}, "model": {"rnn": RNN}}))
+    data = {"algo": algo, "env": {"task": "matrix"}, "model": {"rnn": RNN}}
+    if algo == "avgm" and AVGM_SET:
+        data["avgm"] = AVGM_SET
+    return ALGOS[algo](info, resolve_config(data))
 
 
 def time_updates(n: int, b: int, t: int, repeats: int) -> dict[str, float]:
@@ -261,6 +266,9 @@ def main() -> None:
                     help="also time the forward + backward of each network on its own")
     ap.add_argument("--flops", action="store_true", help="also count AVGM's and QMIX's matmul FLOPs per update")
     ap.add_argument("--rnn", action="store_true", help="GRU agent networks for every learner")
+    ap.add_argument("--avgm", nargs="+", default=[], metavar="KEY=VALUE",
+                    help="options of the avgm config section for the AVGM learner, e.g. encoder_output=categorical "
+                         "z_search=usage (not with --presets, which take each config's own)")
     ap.add_argument("--presets", nargs="+", metavar="CONFIG",
                     help="time AVGM and QMIX on a batch collected from each run config's env instead")
     ap.add_argument("--algos", nargs="+", choices=sorted(ALGOS), default=list(DEFAULT_ALGOS),
@@ -271,10 +279,17 @@ def main() -> None:
                     help="keep: the allocator keeps freed memory, as training does (learners.base.keep_freed_memory); "
                          "default: the C library's own settings (as training did before issue #24)")
     args = ap.parse_args()
+    if args.presets and args.avgm:
+        ap.error("--avgm: not with --presets (each preset's config sets its own avgm options)")
     if args.malloc == "keep":
         keep_freed_memory()
-    global CPU_TIME, RNN
+    global CPU_TIME, RNN, AVGM_SET
     CPU_TIME, RNN = not args.wall, args.rnn
+    try:  # a wrong key or value: one line naming it, before anything is timed
+        AVGM_SET = parse_overrides(args.avgm)
+        resolve_config({"algo": "avgm", "env": {"task": "matrix"}, "avgm": AVGM_SET})
+    except ConfigError as exc:
+        ap.error(f"--avgm: {exc}")
     torch.set_num_threads(args.threads)
     if args.presets:
         text = presets_report(args)
@@ -296,6 +311,7 @@ def main() -> None:
         f"Command: `.venv/bin/python tools/bench_learners.py --agents {' '.join(map(str, args.agents))} "
         f"--batch {args.batch} --steps {args.steps} --repeats {args.repeats} --threads {args.threads}"
         + "".join(f" --{f}" for f in ("wall", "rnn", "components", "flops") if getattr(args, f))
+        + (" --avgm " + " ".join(args.avgm) if args.avgm else "")
         + (f" --out {args.out}" if args.out != ap.get_default("out") else "") + "`",
         "",
         head,
