@@ -235,10 +235,13 @@ def env_overrides(overrides: list[str], command: str) -> dict[str, Any]:
 
 
 def deep_merge(base: dict[str, Any], update: dict[str, Any]) -> dict[str, Any]:
-    """Return ``base`` with ``update`` merged in recursively (neither input is modified)."""
+    """Return ``base`` with ``update`` merged in recursively (neither input is modified). A mapping that
+    names another ``task`` than the one it merges into replaces it whole: one task's fields do not apply
+    to another's (a grid pursuit preset over the grid lift schedule takes none of lift's cargo keys)."""
     out = dict(base)
     for key, value in update.items():
-        if isinstance(value, dict) and isinstance(out.get(key), dict):
+        if (isinstance(value, dict) and isinstance(out.get(key), dict)
+                and value.get("task", out[key].get("task")) == out[key].get("task")):
             out[key] = deep_merge(out[key], value)
         else:
             out[key] = value

@@ -104,6 +104,26 @@ def test_extends_merges_deeply_relative_to_the_file(tmp_path):
     assert (cfg.seed, cfg.env["n_agents"], cfg.env["penalty"], cfg.train.lr, cfg.train.n_envs) == (3, 5, 2.0, 0.01, 2)
 
 
+def test_extends_with_another_task_replaces_the_env(tmp_path):
+    """A child naming another env task takes its env whole (lift's cargo keys would be invalid for
+    pursuit); the same task merges key by key, as above."""
+    mine = _write(tmp_path / "pursuit.yaml", "extends: grid_lift_330k_gamma09_upc24\n"
+                                             "env: {task: grid_pursuit, penalty: 0.5}\n")
+    cfg = load_config(mine)
+    pursuit = load_config_file("grid_pursuit")["env"]
+    assert cfg.env == env_config({**pursuit, "penalty": 0.5}).model_dump()
+    assert cfg.train == load_config("grid_lift_330k_gamma09_upc24").train
+    assert load_config(mine, ["env.task=grid_triplelift"]).env == env_config({"task": "grid_triplelift"}).model_dump()
+
+
+@pytest.mark.parametrize("task", ["grid_pursuit", "grid_triplelift", "grid_tiger"])
+def test_grid_task_presets_on_the_lift_schedule(task):
+    """The landscape's grid rows run every grid task under lift's 330k schedule with the task's own env."""
+    cfg, lift = load_config(f"{task}_330k_gamma09_upc24"), load_config("grid_lift_330k_gamma09_upc24")
+    assert cfg.env == env_config(load_config_file(task)["env"]).model_dump()
+    assert (cfg.train, cfg.env_steps, cfg.model) == (lift.train, lift.env_steps, lift.model)
+
+
 def test_extends_a_preset_by_name(tmp_path):
     mine = _write(tmp_path / "mine.yaml", "extends: colift_4arms\nseed: 7\nenv: {penalty: 0.5}\n")
     cfg = load_config(mine)
