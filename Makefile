@@ -46,7 +46,7 @@ STUDIES := paper_baselines colift_2arms colift_2arms_P0 colift_2arms_seed2_diagn
 # the co-lift map (issue 27): one tidy table over its sweeps, so that every key that varies across them is a column
 COLIFT_MAP := results/landscape/colift_2arms results/landscape/ring3_p03 results/landscape/ring3_p1 results/landscape/ring4_p03 results/colift_avgm_v3/4arms_48k_alone_separate_all results/landscape/ring3_p3
 # the beam's cells: their own table (n_arms means another layout there)
-BEAM_MAP := results/landscape/beam4_p03 results/landscape/beam4_p1
+BEAM_MAP := results/landscape/beam4_p03 results/landscape/beam4_p1 results/landscape/beam8
 # the columns of the map's tables: final success, return and lone lifts of finished runs
 MAP_METRICS := --finished --metric eval_success_rate,eval_return_per_agent,eval_lone_lift_rate
 results-tables: $(VENV)/.installed
@@ -75,6 +75,7 @@ figures: $(VENV)/.installed
 	$(BIN)/python tools/eq5_map.py results/landscape/eq5/matrix_3agents/runs.csv --config matrix_3agents --out results/landscape/eq5/3agents --png docs/figures/eq5_matrix_3agents.png
 	$(C) results/landscape/colift_map.csv --by algo --heatmap env.penalty,env.n_arms --metric eval_success_rate --title "Co-lift, ring" --heatmap-png docs/figures/colift_map_success.png
 	$(C) results/landscape/colift_map.csv --by algo --heatmap env.penalty,env.n_arms --metric eval_return_per_agent --title "Co-lift, ring" --heatmap-png docs/figures/colift_map_return.png
-	$(C) results/landscape/beam_map.csv --by algo --rows env.penalty --metric eval_success_rate --title "Co-lift beam, 4 arms (k = 2), 16k" --final-png docs/figures/beam4_penalty_final.png
+	$(C) results/landscape/beam_map.csv --where env.n_arms=4 --by algo --rows env.penalty --metric eval_success_rate --title "Co-lift beam, 4 arms (k = 2), 16k" --final-png docs/figures/beam4_penalty_final.png
+	$(C) results/landscape/beam_map.csv --by algo --heatmap env.penalty,env.n_arms --metric eval_success_rate --title "Co-lift, beam (k = N/2), 16k" --heatmap-png docs/figures/beam_map_success.png
 	$(C) results/landscape/colift_map.csv --where env.n_arms=2 --by algo --rows env.penalty --metric eval_success_rate --title "Co-lift 2 arms, 16k" --final-png docs/figures/colift_2arms_penalty_final.png
 	$(C) results/landscape/colift_map.csv $(G) results/paper_baselines/runs.csv --where folder=runs,runs_330k_gamma09_upc24,grid_lift --where env_steps=16000,330000 --where env.penalty=0.3 --by algo --rows env.task --metric eval_return_per_agent --title "3 agents, any 2 lift, P = 0.3: co-lift ring (16k), grid lift (330k, gamma 0.9, 3 updates per episode)" --final-png docs/figures/grid_vs_colift_3agents_p03.png
