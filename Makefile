@@ -44,7 +44,7 @@ STUDIES := paper_baselines colift_2arms colift_2arms_P0 colift_2arms_seed2_diagn
 	colift_more_arms grid matrix matrix_kofn transfer landscape/eq5/matrix \
 	landscape/eq5/matrix_3agents
 # the co-lift map (issue 27): one tidy table over its sweeps, so that every key that varies across them is a column
-COLIFT_MAP := results/landscape/colift_2arms results/landscape/ring3_p03 results/landscape/ring3_p1 results/landscape/ring4_p03 results/colift_avgm_v3/4arms_48k_alone_separate_all results/landscape/ring3_p3
+COLIFT_MAP := results/landscape/colift_2arms results/landscape/ring3_p03 results/landscape/ring3_p1 results/landscape/ring4_p03 results/colift_avgm_v3/4arms_48k_alone_separate_all results/landscape/ring3_p3 results/landscape/ring_p03
 # the beam's cells: their own table (n_arms means another layout there)
 BEAM_MAP := results/landscape/beam4_p03 results/landscape/beam4_p1 results/landscape/beam8
 # the columns of the map's tables: final success, return and lone lifts of finished runs
