@@ -377,11 +377,15 @@ class RunDir:
         data = cfg.model_dump()
         device = resolve_device(cfg.train.device)
         self.device = torch.cuda.get_device_name(device) if device.type == "cuda" else "cpu"
-        data["provenance"] = provenance(self.device)
+        self.provenance = data["provenance"] = provenance(self.device)
         atomic_write_text(yaml.safe_dump(data, sort_keys=False), self.config_path)
 
     def write_summary(self, summary: dict[str, Any]) -> None:
-        text = json.dumps({**summary, "provenance": provenance(getattr(self, "device", "cpu"))}, indent=2, allow_nan=False)
+        # the commit and versions this process started with (config.yaml's), not those at the end: the
+        # checkout may move while a run trains
+        prov = getattr(self, "provenance", None) or provenance(getattr(self, "device", "cpu"))
+        prov = {**prov, "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+        text = json.dumps({**summary, "provenance": prov}, indent=2, allow_nan=False)
         atomic_write_text(text + "\n", self.path / "summary.json")
 
     def append_metrics(self, row: dict[str, Any], columns: tuple[str, ...]) -> None:

@@ -5,6 +5,7 @@ import json
 from pathlib import Path
 
 import pytest
+import yaml
 
 from avgm_arms.cli import main
 from avgm_arms.run import load_config
@@ -82,6 +83,21 @@ def test_the_summary_carries_the_cost_of_the_run(tmp_path):
 
 
 # -- run directory and CLI ----------------------------------------------------------------------------
+def test_summary_records_the_provenance_the_run_started_with(tmp_path, monkeypatch):
+    """The checkout may move while a run trains: summary.json names the commit config.yaml recorded at the
+    start (one provenance per process), and when the run finished."""
+    import itertools
+
+    import avgm_arms.run as run_module
+    calls = itertools.count()
+    monkeypatch.setattr(run_module, "provenance", lambda device="cpu": {"commit": f"c{next(calls)}", "dirty": False})
+    out = tmp_path / "run"
+    assert main(["train", MATRIX, "algo=qmix", "env_steps=200", "train.progress=false", "--out", str(out)]) == 0
+    prov = json.loads((out / "summary.json").read_text())["provenance"]
+    assert prov["commit"] == yaml.safe_load((out / "config.yaml").read_text())["provenance"]["commit"] == "c0"
+    assert prov["finished"]
+
+
 def test_run_directory_and_eval(tmp_path, capsys):
     out = tmp_path / "run"
     assert main(["train", MATRIX, "algo=avgm", "env_steps=600", "seed=3", "train.progress=false",
