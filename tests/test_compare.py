@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -72,7 +73,11 @@ def test_bootstrap_interval_matches_rliable():
     rly = pytest.importorskip("rliable.library")
     metrics = pytest.importorskip("rliable.metrics")
     scores = np.random.default_rng(3).normal(size=(16, 1))
-    _, ci = rly.get_interval_estimates({"a": scores}, lambda x: np.array([metrics.aggregate_iqm(x)]), reps=20000)
+    # rliable's interval seeded too: unseeded, its upper end moved 0.065-0.106 between seeds here
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FutureWarning)  # arch: random_state is deprecated, still honoured
+        _, ci = rly.get_interval_estimates({"a": scores}, lambda x: np.array([metrics.aggregate_iqm(x)]), reps=20000,
+                                           random_state=np.random.RandomState(0))
     ours = bootstrap_ci(scores[:, 0], reps=20000)
     assert metrics.aggregate_iqm(scores) == pytest.approx(iqm(scores[:, 0]))
     assert ours == pytest.approx((ci["a"][0][0], ci["a"][1][0]), abs=0.03)
