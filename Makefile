@@ -15,6 +15,8 @@ $(VENV)/.installed: pyproject.toml
 	# which accepts this torch), so the sweep and TorchRL tests run; the constraint keeps torch as it is.
 	$(BIN)/pip install torch==2.13.0
 	echo 'torch==2.13.0' > $(VENV)/constraints.txt
+	# mujoco as the committed results ran it (4.0.1): a seed fixes the physics only within one version
+	echo 'mujoco==4.0.1' >> $(VENV)/constraints.txt
 	$(BIN)/pip install -c $(VENV)/constraints.txt -e '.[dev]'
 	touch $@
 
@@ -38,22 +40,28 @@ bench: $(VENV)/.installed
 clean:
 	rm -rf $(VENV) runs
 
-# The tidy table of each study (results/STUDY/runs.csv), from its raw run folders. Those are not in
-# git: this runs where they are on disk (they are in git history up to the commit that untracked them).
-STUDIES := paper_baselines colift_2arms colift_2arms_P0 colift_2arms_seed2_diagnosis colift_avgm_v2 colift_avgm_v3 \
-	colift_more_arms grid matrix matrix_kofn transfer landscape/eq5/matrix \
-	landscape/eq5/matrix_3agents
-# the co-lift map (issue 27): one tidy table over its sweeps, so that every key that varies across them is a column
-COLIFT_MAP := results/landscape/colift_2arms results/landscape/ring3_p03 results/landscape/ring3_p1 results/landscape/ring4_p03 results/colift_avgm_v3/4arms_48k_alone_separate_all results/landscape/ring3_p3 results/landscape/ring_p03
+# the co-lift map (issue 27): one tidy table over the tables of its sweeps, so that every key that varies
+# across them is a column (ring4_p03_avgm_v3: the AVGM runs of results/colift_avgm_v3's
+# 4arms_48k_alone_separate_all, 2026-12-15)
+RING_SWEEPS := colift_2arms ring3_p03 ring3_p1 ring4_p03 ring4_p03_avgm_v3 ring3_p3 ring_p03
+COLIFT_MAP := $(foreach s,$(RING_SWEEPS),results/landscape/$(s)/runs.csv)
 # the beam's cells: their own table (n_arms means another layout there)
-BEAM_MAP := results/landscape/beam4_p03 results/landscape/beam4_p1 results/landscape/beam8
+BEAM_SWEEPS := beam4_p03 beam4_p1 beam8
+BEAM_MAP := $(foreach s,$(BEAM_SWEEPS),results/landscape/$(s)/runs.csv)
+# The tidy table of each study (results/STUDY/runs.csv, in git), from its raw run folders, which are not
+# in git: a study without any on this disk keeps its table, and a rebuilt table keeps the runs whose
+# folders are gone (compare.write_tidy).
+STUDIES := paper_baselines colift_2arms colift_2arms_P0 colift_2arms_seed2_diagnosis colift_avgm_v2 colift_avgm_v3 \
+	colift_more_arms grid matrix matrix_kofn transfer landscape/eq5/matrix landscape/eq5/matrix_3agents \
+	$(addprefix landscape/,$(RING_SWEEPS) $(BEAM_SWEEPS) ring4_p03_avgm ring3_p1_32k)
 # the columns of the map's tables: final success, return and lone lifts of finished runs
 MAP_METRICS := --finished --metric eval_success_rate,eval_return_per_agent,eval_lone_lift_rate
 results-tables: $(VENV)/.installed
-	for s in $(STUDIES); do $(BIN)/avgm-arms compare results/$$s --csv results/$$s/runs.csv > /dev/null || exit 1; done
+	for s in $(STUDIES); do if find results/$$s -name metrics.csv | grep -q .; then \
+		$(BIN)/avgm-arms compare results/$$s --csv results/$$s/runs.csv > /dev/null || exit 1; fi; done
 	$(BIN)/avgm-arms compare $(COLIFT_MAP) --by env.n_arms,env.penalty,algo $(MAP_METRICS) --table results/landscape/colift_map.md --csv results/landscape/colift_map.csv > /dev/null
 	$(BIN)/avgm-arms compare $(BEAM_MAP) --by env.n_arms,env.penalty,algo $(MAP_METRICS) --table results/landscape/beam_map.md --csv results/landscape/beam_map.csv > /dev/null
-	$(BIN)/avgm-arms compare results/landscape/ring3_p1_32k --by algo $(MAP_METRICS) --table results/landscape/ring3_p1_32k.md --csv results/landscape/ring3_p1_32k.csv > /dev/null
+	$(BIN)/avgm-arms compare results/landscape/ring3_p1_32k/runs.csv --by algo $(MAP_METRICS) --table results/landscape/ring3_p1_32k.md > /dev/null
 
 # Every results figure of the docs, each one command over the tidy tables in git (tests/test_figures.py
 # runs these lines).

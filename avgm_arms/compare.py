@@ -210,9 +210,31 @@ def varying_keys(runs: list[Run]) -> list[str]:
     return [k for k in names if len({r.key(k) for r in runs}) > 1]
 
 
-def write_tidy(path: Path, runs: list[Run]) -> int:
-    """Write the tidy table atomically; returns its number of rows."""
-    keys = [*ALWAYS_KEYS, *META_KEYS, *varying_keys(runs)]
+def same_run(a: Run, b: Run) -> bool:
+    """Two rows of tidy tables are one run when they agree on its folder name, seed, algorithm and every
+    ``env.*`` key both record (a rerun at another commit is the same run, newer; an older table may
+    record fewer env keys, a blank is not recorded)."""
+    env = [k for k in a.keys if k.startswith("env.") and a.key(k) and b.key(k)]
+    return all(a.key(k) == b.key(k) for k in ("run", "folder", "seed", "algo", *env))
+
+
+def env_keys(runs: list[Run]) -> list[str]:
+    return sorted({k for r in runs for k in r.keys if k.startswith("env.")} - set(META_KEYS))
+
+
+def write_tidy(path: Path, runs: list[Run], keep: bool = True) -> int:
+    """Write the tidy table atomically; returns its number of rows. Every ``env.*`` key is a column even
+    where it does not vary, so that a table names its task and tables of several studies combine by
+    task. With ``keep``, the runs of the table already at ``path`` that ``runs`` lacks stay in it: raw
+    run folders are not in git, and a table rebuilt where some are gone must not lose their runs."""
+    if keep and path.is_file():
+        kept = [old for old in read_tidy(path) if not any(same_run(old, r) for r in runs)]
+        if kept:
+            print(f"tidy table {path}: kept {len(kept)} runs whose run folders are not among the sources",
+                  file=sys.stderr)
+        runs = [*kept, *runs]
+    env = env_keys(runs)
+    keys = [*ALWAYS_KEYS, *META_KEYS, *env, *(k for k in varying_keys(runs) if k not in env)]
     metrics = sorted({m for r in runs for m in (*r.curves, *r.final)} - {"env_steps"})
     rows = []
     for r in runs:

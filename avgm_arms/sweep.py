@@ -485,13 +485,14 @@ def tabulate(jobs: list[Job], out: Path, title: str, summaries: list[dict]) -> t
     (OUT/runs.csv). Refused runs and runs another process is writing are left out (their folders hold
     another config's or an unfinished run's numbers); an algorithm and cell without a run reads what
     became of its runs. Returns (table, code line, whether OUT/heatmap.png was drawn)."""
-    from avgm_arms.compare import (commit_note, final_table, group, load_sources, plot_curves, plot_final,
+    from avgm_arms.compare import (commit_note, final_table, group, load_run_dir, plot_curves, plot_final,
                                    plot_heatmap, write_tidy)
 
     state = {s["run"]: unfinished(s) for s in summaries}
     dirs = [j.run_dir for j in jobs if (j.run_dir / "metrics.csv").is_file()
             and state.get(j.name) not in ("refused", "running elsewhere")]
-    runs = load_sources(dirs) if dirs else []
+    # named from OUT, as `compare OUT` names them, so that either one rebuilding OUT/runs.csv keeps its runs
+    runs = [r for r in (load_run_dir(d, out) for d in dirs) if r is not None]
     metrics = SWEEP_METRICS.split(",")
     keys = list(jobs[0].keys) if jobs else []
     by = ["algo", *keys]

@@ -102,8 +102,9 @@ def test_tidy_table_round_trip_and_final_values(tmp_path):
     tidy = tmp_path / "runs.csv"
     assert write_tidy(tidy, runs) == 4 * 3 + 4  # a row per logged step and a final row per run
     header = tidy.read_text().splitlines()[0].split(",")
-    assert header[:10] == ["run", "folder", "commit", "seed", "algo", "dirty", "env.task", "env_steps", "env.penalty",
-                           "phase"]
+    # every env key, varying or not (env.n_agents is 3 in all), so that the table names its task
+    assert header[:11] == ["run", "folder", "commit", "seed", "algo", "dirty", "env.task", "env_steps", "env.n_agents",
+                           "env.penalty", "phase"]
     back = read_tidy(tidy)
     assert [r.keys["folder"] for r in back] == ["p0", "p03", "p03", "p03", "p03"]
     stopped = back[0]
@@ -122,6 +123,34 @@ def test_tidy_table_round_trip_and_final_values(tmp_path):
         assert "| p0 |" not in done and "stopped" not in done and "| p03 | avgm |" in done
     with pytest.raises(ConfigError, match="none of the selected runs finished"):
         compare([tidy], where=["folder=p0"], quiet=True, finished=True)
+
+
+def test_a_rebuilt_tidy_table_keeps_the_runs_whose_folders_are_gone(tmp_path, capsys):
+    study = tmp_path / "study"
+    for algo in ("avgm", "qmix"):
+        fake_run(study / "runs" / f"{algo}__0", algo, 0, 0.3, [0.0, 1.0 if algo == "avgm" else 0.0])
+    tidy = study / "runs.csv"
+    assert main(["compare", str(study), "--csv", str(tidy)]) == 0
+    (study / "runs" / "qmix__0" / "metrics.csv").unlink()  # qmix's raw folder lost, avgm rerun at a new commit
+    for f in (study / "runs" / "avgm__0").iterdir():
+        f.unlink()
+    (study / "runs" / "avgm__0").rmdir()
+    fake_run(study / "runs" / "avgm__0", "avgm", 0, 0.3, [0.0, 0.5], commit="b" * 40)
+    capsys.readouterr()
+    assert main(["compare", str(study), "--csv", str(tidy)]) == 0
+    assert "kept 1 runs" in capsys.readouterr().err
+    back = {r.key("algo"): r for r in read_tidy(tidy)}
+    assert sorted(back) == ["avgm", "qmix"]  # one row each: the rerun replaced the old avgm run
+    assert back["avgm"].key("commit") == "b" * 40 and back["avgm"].final["eval_success_rate"] == 0.5
+    assert back["qmix"].final["eval_success_rate"] == 0.0
+    # a table that does not record a key (blank: written before env keys were columns, or combined from
+    # such tables): its runs are still the runs of the folders, not others
+    rows = list(csv.reader(tidy.open()))
+    blank = rows[0].index("env.n_agents")
+    with tidy.open("w", newline="") as f:
+        csv.writer(f).writerows([rows[0], *(r[:blank] + [""] + r[blank + 1:] for r in rows[1:])])
+    fake_run(study / "runs" / "qmix__1", "qmix", 1, 0.3, [0.0, 0.0])
+    assert write_tidy(tidy, load_sources([study])) == 3 * 3
 
 
 def test_compare_writes_curves_table_and_tidy_table(tmp_path, capsys):

@@ -74,7 +74,8 @@ def test_raw_run_folders_are_not_in_git():
     assert not raw, raw[:5]
 
 
-@pytest.mark.parametrize("study", sorted(p.parent.name for p in (ROOT / "results").glob("*/runs.csv")))
+@pytest.mark.parametrize("study", sorted(p.parent.relative_to(ROOT / "results").as_posix()
+                                          for p in (ROOT / "results").glob("**/runs.csv")))
 def test_every_tidy_table_reads_back(study):
     from avgm_arms.compare import read_tidy
 

@@ -85,6 +85,12 @@ def test_sweep_on_local_ray_tabulates_the_runs_and_reports_a_failure(ray_sweep, 
     assert "Code: commit " in text and "Command: `avgm-arms sweep " in text
     assert (out / "curves.png").stat().st_size > 1000
     assert (out / "runs.csv").read_text().startswith("run,folder,commit,seed,algo,")  # the tidy table
+    # its runs named as `compare OUT` names them, so that rebuilding it from the folders keeps one row each
+    from avgm_arms.compare import load_sources, read_tidy, write_tidy
+    tidy = sorted(r.key("run") for r in read_tidy(out / "runs.csv"))
+    assert tidy == ["runs/qmix__0", "runs/vdn__0"]
+    write_tidy(out / "runs.csv", load_sources([out]))
+    assert sorted(r.key("run") for r in read_tidy(out / "runs.csv")) == tidy
     assert "not a readable checkpoint" in (out / "runs" / "iql__0.log").read_text()
     print(f"ray sweep of 3 runs took {seconds:.1f} s")
 
