@@ -247,7 +247,7 @@ def write_tidy(path: Path, runs: list[Run], keep: bool = True) -> int:
     tmp = path.with_name(path.name + ".tmp")
     with tmp.open("w", newline="") as f:
         w = csv.writer(f, lineterminator="\n")
-        w.writerow([*keys, "phase", "env_steps", *metrics])
+        w.writerow([*keys, "phase", "step", *metrics])
         w.writerows(rows)
     tmp.replace(path)
     return len(rows)
@@ -262,10 +262,11 @@ def read_tidy(path: Path) -> list[Run]:
     with path.open(newline="") as f:
         reader = csv.reader(f)
         header = next(reader, None)
-        if not header or "phase" not in header or "env_steps" not in header:
-            raise ConfigError(f"compare: '{path}' is not a tidy table (no 'phase' and 'env_steps' columns)")
+        p = header.index("phase") if header and "phase" in header else -1
+        # the logged step's column: "step" (tables before 2026-12-23 named it env_steps, as the budget)
+        if p < 0 or header[p + 1: p + 2] not in (["step"], ["env_steps"]):
+            raise ConfigError(f"compare: '{path}' is not a tidy table (no 'phase' column followed by 'step')")
         rows = list(reader)
-    p = header.index("phase")
     keys, metrics = header[:p], header[p + 2:]
     by_run: dict[tuple, list[list[str]]] = {}
     for row in rows:

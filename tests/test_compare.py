@@ -103,8 +103,9 @@ def test_tidy_table_round_trip_and_final_values(tmp_path):
     assert write_tidy(tidy, runs) == 4 * 3 + 4  # a row per logged step and a final row per run
     header = tidy.read_text().splitlines()[0].split(",")
     # every env key, varying or not (env.n_agents is 3 in all), so that the table names its task
-    assert header[:11] == ["run", "folder", "commit", "seed", "algo", "dirty", "env.task", "env_steps", "env.n_agents",
-                           "env.penalty", "phase"]
+    assert header[:12] == ["run", "folder", "commit", "seed", "algo", "dirty", "env.task", "env_steps", "env.n_agents",
+                           "env.penalty", "phase", "step"]  # env_steps: the budget; step: the logged step
+    assert len(set(header)) == len(header)  # one name per column, as pandas needs
     back = read_tidy(tidy)
     assert [r.keys["folder"] for r in back] == ["p0", "p03", "p03", "p03", "p03"]
     stopped = back[0]

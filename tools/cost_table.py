@@ -116,8 +116,7 @@ def reference(label: str, algo: str) -> str:
     with (ROOT / path).open(newline="") as f:
         reader = csv.reader(f)
         header = next(reader)
-        # a key appears once before "phase"; env_steps again after it (the run's final step count): keep the first
-        rows = [{k: v for k, v in reversed(list(zip(header, row)))} for row in reader]
+        rows = [dict(zip(header, row)) for row in reader]
     rows = [r for r in rows if r["phase"] == "final" and r["algo"] == algo
             and all(r.get(k, "") == v for k, v in want.items()) and r.get("wall_seconds")]
     if not rows:
