@@ -55,9 +55,8 @@ class Cell:
 
     family: str
     label: str
-    base: str  # preset whose train schedule (and env, unless env_from) it uses
+    base: str  # the preset it runs
     overrides: list[str] = field(default_factory=list)
-    env_from: str | None = None  # an env-only preset whose env replaces the base's
     algos: tuple[str, ...] | None = None  # None: every --algos; else these (and any --algos beyond main's)
     stands_for: str = ""  # the study's cells this measurement is extrapolated to
     cells: int = 1  # how many study cells (x 3 seeds) it stands for
@@ -89,7 +88,7 @@ FAMILIES: dict[str, list[Cell]] = {
     "grid": [
         Cell("4: grid", "grid lift", "grid_lift_330k_gamma09_upc24", [], short_steps=1600,
              stands_for="P in {0, 0.1, 0.2, 0.3, 0.6, 1.0}", cells=6),
-        *(Cell("4: grid", name, "grid_lift_330k_gamma09_upc24", [], env_from=f"grid_{name}", short_steps=1600,
+        *(Cell("4: grid", name, f"grid_{name}_330k_gamma09_upc24", [], short_steps=1600,
                stands_for="the paper's settings (Table 2; the preset)", cells=1)
           for name in ("pursuit", "triplelift", "tiger")),
     ],
@@ -133,10 +132,7 @@ def algos_of(cell: Cell, algos: list[str]) -> list[str]:
 
 
 def config_data(cell: Cell) -> dict:
-    data = load_config_file(cell.base)
-    if cell.env_from is not None:
-        data = {**data, "env": load_config_file(cell.env_from)["env"]}
-    return data
+    return load_config_file(cell.base)
 
 
 @dataclass
@@ -371,8 +367,7 @@ def main(argv: list[str] | None = None) -> int:
         "",
         "What each measured cell stands for (same physics and schedule; the cost is taken as equal):",
         "",
-        *(f"- {c.family}, {c.label} (`{c.base}`" + (f" train schedule, env `{c.env_from}`" if c.env_from else "")
-          + (f", {' '.join(c.overrides)}" if c.overrides else "") + f"): {c.stands_for}; {c.cells} cell(s)"
+        *(f"- {c.family}, {c.label} (`{c.base}`" + (f", {' '.join(c.overrides)}" if c.overrides else "") + f"): {c.stands_for}; {c.cells} cell(s)"
           for f in families for c in FAMILIES[f]),
         "",
         "Totals (core-minutes; co-lift low-high):",
