@@ -396,8 +396,10 @@ def not_run(jobs: list[Job]) -> dict[str, dict]:
 
 
 def run_sweep(jobs: list[Job], config: str, overrides: list[str], limit: int | None,
-              address: str | None, connect_timeout: float = 60.0) -> tuple[dict[str, dict], str]:
-    """Run the jobs that are not done as Ray tasks; returns {job name: result} and where they ran."""
+              address: str | None, connect_timeout: float = 60.0,
+              out: Path | None = None) -> tuple[dict[str, dict], str]:
+    """Run the jobs that are not done as Ray tasks; returns {job name: result} and where they ran.
+    With ``out``, OUT/runs.csv is rewritten as each run finishes (:func:`save_tidy`)."""
     from tqdm import tqdm
 
     todo = [j for j in jobs if j.state in ("new", "resume")]
@@ -452,6 +454,8 @@ def run_sweep(jobs: list[Job], config: str, overrides: list[str], limit: int | N
                     s = res["summary"] or {}
                     report(f"done {j.name} ({res['seconds']:.0f} s): success {s.get('success_rate', float('nan')):.2f}, "
                            f"return/agent {s.get('return_per_agent', float('nan')):.3f}")
+                    if out is not None:
+                        save_tidy(jobs, out)
                 else:
                     report(f"FAILED {j.name}: {res['error']} (log: {j.log})")
                 bar.update()
@@ -466,6 +470,17 @@ def run_sweep(jobs: list[Job], config: str, overrides: list[str], limit: int | N
 
 
 # -- table and curves: avgm_arms.compare --------------------------------------------------------
+def save_tidy(jobs: list[Job], out: Path) -> None:
+    """OUT/runs.csv, the tidy table, of the runs finished so far: a sweep stopped early keeps its table
+    (the run folders are not in git; the table is what gets committed)."""
+    from avgm_arms.compare import load_run_dir, write_tidy
+
+    done = [j.run_dir for j in jobs if j.state not in ("refused", "elsewhere") and read_summary(j.run_dir)]
+    runs = [r for r in (load_run_dir(d, out) for d in done) if r is not None]
+    if runs:
+        write_tidy(out / "runs.csv", runs)
+
+
 SWEEP_METRICS = "eval_success_rate,eval_lone_lift_rate,eval_return_per_agent"
 
 
@@ -570,7 +585,7 @@ def sweep(config: str, algos: list[str], seeds: list[int], overrides: list[str],
     if plot_only:
         results, where = not_run(plan_jobs), None
     else:
-        results, where = run_sweep(plan_jobs, config, overrides, jobs, address, connect_timeout)
+        results, where = run_sweep(plan_jobs, config, overrides, jobs, address, connect_timeout, out)
     summaries = []
     for j in plan_jobs:
         res = results.get(j.name)

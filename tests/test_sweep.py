@@ -95,6 +95,23 @@ def test_sweep_on_local_ray_tabulates_the_runs_and_reports_a_failure(ray_sweep, 
     print(f"ray sweep of 3 runs took {seconds:.1f} s")
 
 
+def test_a_sweep_stopped_before_its_table_has_the_tidy_table_of_its_finished_runs(tmp_path, monkeypatch):
+    """OUT/runs.csv is written as each run finishes, not only at the end (a sweep stopped by SIGTERM
+    between runs would otherwise leave its finished runs in ignored folders only)."""
+    import avgm_arms.sweep as sweep
+    from avgm_arms.compare import read_tidy
+
+    def stopped(*args, **kwargs):
+        raise RuntimeError("stopped before the table")
+
+    monkeypatch.setattr(sweep, "tabulate", stopped)
+    out = tmp_path / "sweep"
+    with pytest.raises(RuntimeError, match="stopped before the table"), redirect_stdout(io.StringIO()):
+        main(["sweep", MATRIX, "--algos", "vdn", "--seeds", "0", *TINY, "--jobs", "1", "--out", str(out)])
+    runs = read_tidy(out / "runs.csv")
+    assert [r.key("run") for r in runs] == ["runs/vdn__0"] and runs[0].final
+
+
 def test_the_cost_table_gives_each_algorithm_the_mean_cost_of_its_runs():
     """Wall, env-step and update seconds per run and updates per second, means over the seeds; blank
     (not zero) where a run's summary was written before summaries carried them."""
