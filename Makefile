@@ -43,7 +43,7 @@ clean:
 # the co-lift map (issue 27): one tidy table over the tables of its sweeps, so that every key that varies
 # across them is a column (ring4_p03_avgm_v3: the AVGM runs of results/colift_avgm_v3's
 # 4arms_48k_alone_separate_all, 2026-12-15)
-RING_SWEEPS := colift_2arms ring3_p03 ring3_p1 ring4_p03 ring4_p03_avgm_v3 ring3_p3 ring_p03
+RING_SWEEPS := colift_2arms ring3_p03 ring3_p1 ring4_p03 ring4_p03_avgm_v3 ring3_p3 ring_p03 ring68_p03
 COLIFT_MAP := $(foreach s,$(RING_SWEEPS),results/landscape/$(s)/runs.csv)
 # the beam's cells: their own table (n_arms means another layout there)
 BEAM_SWEEPS := beam4_p03 beam4_p1 beam8
