@@ -63,14 +63,20 @@ def test_a_penalty_of_zero_is_never_predicted_to_fail(tmp_path):
 
 
 def test_a_tidy_table_takes_the_shared_keys_from_the_config_and_its_overrides(tmp_path, capsys):
-    """The tidy table keeps only varying keys: without --config the tool says which is missing (one line, exit
-    2); with --config matrix --set env.reward=2 it reads R = 2, so R/P = 1 at P = 2."""
+    """A tidy table names every env key, so it is enough alone; one written before that (env keys only where
+    they varied): without --config the tool says which is missing (one line, exit 2); with --config matrix
+    --set env.reward=2 it reads R = 2, so R/P = 1 at P = 2."""
     for seed in range(2):
         matrix_run(tmp_path / "s" / f"a{seed}", "vdn", seed, 2.0, 3, 0.0)
     from avgm_arms.compare import compare
 
     compare([tmp_path / "s"], tidy=tmp_path / "runs.csv", metrics="eval_success_rate", quiet=True)
     csv_path = str(tmp_path / "runs.csv")
+    assert eq5_map.main([csv_path, "--out", str(tmp_path / "new")]) == 0
+    rows = list(csv.reader(open(csv_path)))
+    keep = [i for i, k in enumerate(rows[0]) if not k.startswith("env.") or k in ("env.task", "env.penalty")]
+    with open(csv_path, "w", newline="") as f:
+        csv.writer(f).writerows([[r[i] for i in keep] for r in rows])
     assert eq5_map.main([csv_path, "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err.strip()
     assert "do not say env." in err and "--config" in err and len(err.splitlines()) == 1

@@ -120,8 +120,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", required=True, help="folder for table.md (and runs.csv from run folders)")
     ap.add_argument("--png", default=None, help="the heat maps here (default: OUT/eq5.png)")
     ap.add_argument("--metric", default="eval_success_rate")
-    ap.add_argument("--config", default=None, help="the config the runs were swept from (a tidy table leaves out "
-                    "the keys its runs share), e.g. matrix")
+    ap.add_argument("--config", default=None, help="the config the runs were swept from (a tidy table written before 2026-12-23 leaves out "
+                    "the env keys its runs share), e.g. matrix")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="with --config: the sweep's overrides (repeatable)")
     args = ap.parse_args(argv)
