@@ -470,13 +470,21 @@ def run_sweep(jobs: list[Job], config: str, overrides: list[str], limit: int | N
 
 
 # -- table and curves: avgm_arms.compare --------------------------------------------------------
+def runs_from(dirs: list[Path], out: Path) -> list:
+    """The runs of these folders named from OUT, as `compare OUT` names them, so that the sweep and a
+    compare rebuilding OUT/runs.csv name each run alike (and so keep one row per run)."""
+    from avgm_arms.compare import load_run_dir
+
+    return [r for r in (load_run_dir(d, out) for d in dirs) if r is not None]
+
+
 def save_tidy(jobs: list[Job], out: Path) -> None:
     """OUT/runs.csv, the tidy table, of the runs finished so far: a sweep stopped early keeps its table
     (the run folders are not in git; the table is what gets committed)."""
-    from avgm_arms.compare import load_run_dir, write_tidy
+    from avgm_arms.compare import write_tidy
 
     done = [j.run_dir for j in jobs if j.state not in ("refused", "elsewhere") and read_summary(j.run_dir)]
-    runs = [r for r in (load_run_dir(d, out) for d in done) if r is not None]
+    runs = runs_from(done, out)
     if runs:
         write_tidy(out / "runs.csv", runs)
 
@@ -500,14 +508,13 @@ def tabulate(jobs: list[Job], out: Path, title: str, summaries: list[dict]) -> t
     (OUT/runs.csv). Refused runs and runs another process is writing are left out (their folders hold
     another config's or an unfinished run's numbers); an algorithm and cell without a run reads what
     became of its runs. Returns (table, code line, whether OUT/heatmap.png was drawn)."""
-    from avgm_arms.compare import (commit_note, final_table, group, load_run_dir, plot_curves, plot_final,
-                                   plot_heatmap, write_tidy)
+    from avgm_arms.compare import (commit_note, final_table, group, plot_curves, plot_final, plot_heatmap,
+                                   write_tidy)
 
     state = {s["run"]: unfinished(s) for s in summaries}
     dirs = [j.run_dir for j in jobs if (j.run_dir / "metrics.csv").is_file()
             and state.get(j.name) not in ("refused", "running elsewhere")]
-    # named from OUT, as `compare OUT` names them, so that either one rebuilding OUT/runs.csv keeps its runs
-    runs = [r for r in (load_run_dir(d, out) for d in dirs) if r is not None]
+    runs = runs_from(dirs, out)
     metrics = SWEEP_METRICS.split(",")
     keys = list(jobs[0].keys) if jobs else []
     by = ["algo", *keys]
