@@ -117,6 +117,17 @@ def _git(*args: str) -> str | None:
     return out.stdout.strip() if out.returncode == 0 else None
 
 
+def _cpu_model() -> str:
+    """The CPU's model name (Linux's /proc/cpuinfo, else what platform knows)."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.partition(":")[2].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
 def provenance(device: str = "cpu") -> dict[str, Any]:
     """Commit (and whether the tree had uncommitted changes), package versions, machine."""
     versions = {}
@@ -132,6 +143,9 @@ def provenance(device: str = "cpu") -> dict[str, Any]:
         "python": platform.python_version(),
         "versions": versions,
         "cpu_count": os.cpu_count(),
+        # a seed's numbers hold on one CPU kind: torch picks its kernels by instruction set (AVX2, AVX-512)
+        "cpu": _cpu_model(),
+        "cpu_capability": torch.backends.cpu.get_cpu_capability(),
         "device": device,
         "torch_threads": torch.get_num_threads(),
         "platform": platform.platform(),

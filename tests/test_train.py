@@ -58,6 +58,20 @@ def test_same_seed_same_metrics(tmp_path):
     assert rows(tmp_path / "a") != rows(tmp_path / "c")
 
 
+def test_thread_counts_do_not_change_a_seeds_numbers(tmp_path):
+    """Physics threads and torch threads are runtime settings: one seed, the same metrics row for row."""
+    import torch
+    before = torch.get_num_threads()
+    tiny = QUIET + ["algo=qmix", "env_steps=240", "train.n_envs=2", "train.env_workers=0", "train.eval_episodes=2",
+                    "train.eval_interval=120", "train.learning_starts=20", "train.batch_size=8"]
+    try:
+        train("colift_2arms", tiny + ["train.physics_threads=1", "train.torch_threads=1"], out=tmp_path / "one")
+        train("colift_2arms", tiny + ["train.physics_threads=2", "train.torch_threads=2"], out=tmp_path / "two")
+    finally:
+        torch.set_num_threads(before)
+    assert rows(tmp_path / "one") == rows(tmp_path / "two") and len(rows(tmp_path / "one")) >= 2
+
+
 @pytest.mark.parametrize("extra", [["algo=avgm", "avgm.neighbours=half_visible"], ["algo=cw_qmix", "model.rnn=true"]])
 def test_resume_matches_uninterrupted(tmp_path, extra):
     args = QUIET + extra + ["train.eval_interval=200", "train.checkpoint_interval=400"]
@@ -109,6 +123,7 @@ def test_run_directory_and_eval(tmp_path, capsys):
     provenance = saved.pop("provenance")  # summary.json adds where and with what the run ran
     assert saved == summary
     assert provenance["versions"]["torch"] and provenance["cpu_count"] >= 1 and "dirty" in provenance
+    assert provenance["cpu"] and provenance["cpu_capability"]  # a seed's numbers depend on the CPU kind
     assert load_config(out / "config.yaml").provenance is None  # read back, provenance is not config
     assert "provenance" in (out / "config.yaml").read_text()
     resolved = load_config(out / "config.yaml")  # the resolved config loads back as it is
