@@ -46,7 +46,7 @@ clean:
 RING_SWEEPS := colift_2arms ring3_p03 ring3_p1 ring4_p03 ring4_p03_avgm_v3 ring3_p3 ring_p03 ring68_p03
 COLIFT_MAP := $(foreach s,$(RING_SWEEPS),results/landscape/$(s)/runs.csv)
 # the beam's cells: their own table (n_arms means another layout there)
-BEAM_SWEEPS := beam4_p03 beam4_p1 beam8
+BEAM_SWEEPS := beam4_p03 beam4_p1 beam8 beam12
 BEAM_MAP := $(foreach s,$(BEAM_SWEEPS),results/landscape/$(s)/runs.csv)
 # The tidy table of each study (results/STUDY/runs.csv, in git), from its raw run folders, which are not
 # in git: a study without any on this disk keeps its table, and a rebuilt table keeps the runs whose
