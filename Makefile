@@ -53,7 +53,7 @@ BEAM_MAP := $(foreach s,$(BEAM_SWEEPS),results/landscape/$(s)/runs.csv)
 # folders are gone (compare.write_tidy).
 STUDIES := paper_baselines colift_2arms colift_2arms_P0 colift_2arms_seed2_diagnosis colift_avgm_v2 colift_avgm_v3 \
 	colift_more_arms grid matrix matrix_kofn transfer landscape/eq5/matrix landscape/eq5/matrix_3agents \
-	$(addprefix landscape/,$(RING_SWEEPS) $(BEAM_SWEEPS) ring4_p03_avgm ring3_p1_32k)
+	$(addprefix landscape/,$(RING_SWEEPS) $(BEAM_SWEEPS) ring4_p03_avgm ring3_p1_32k grid_lift_p1)
 # the columns of the map's tables: final success, return and lone lifts of finished runs
 MAP_METRICS := --finished --metric eval_success_rate,eval_return_per_agent,eval_lone_lift_rate
 results-tables: $(VENV)/.installed
