@@ -48,12 +48,17 @@ COLIFT_MAP := $(foreach s,$(RING_SWEEPS),results/landscape/$(s)/runs.csv)
 # the beam's cells: their own table (n_arms means another layout there)
 BEAM_SWEEPS := beam4_p03 beam4_p1 beam8 beam12
 BEAM_MAP := $(foreach s,$(BEAM_SWEEPS),results/landscape/$(s)/runs.csv)
+# the grid's cells at the 330k schedule (gamma 0.9, three updates per episode): their sweeps, and the runs of
+# that schedule at P = 0.3 from the grid study (AVGM, QMIX) and the comparison set (QTRAN, MAVEN, QPD, Shapley)
+GRID_SWEEPS := grid_lift_p1 grid_pursuit grid_triplelift
+GRID_MAP := $(foreach s,$(GRID_SWEEPS),results/landscape/$(s)/runs.csv) results/grid/runs.csv results/paper_baselines/runs.csv
+GRID_330K := --where folder=runs,runs_330k_gamma09_upc24,grid_lift --where env_steps=330000
 # The tidy table of each study (results/STUDY/runs.csv, in git), from its raw run folders, which are not
 # in git: a study without any on this disk keeps its table, and a rebuilt table keeps the runs whose
 # folders are gone (compare.write_tidy).
 STUDIES := paper_baselines colift_2arms colift_2arms_P0 colift_2arms_seed2_diagnosis colift_avgm_v2 colift_avgm_v3 \
 	colift_more_arms grid matrix matrix_kofn transfer landscape/eq5/matrix landscape/eq5/matrix_3agents \
-	$(addprefix landscape/,$(RING_SWEEPS) $(BEAM_SWEEPS) ring4_p03_avgm ring3_p1_32k grid_lift_p1)
+	$(addprefix landscape/,$(RING_SWEEPS) $(BEAM_SWEEPS) ring4_p03_avgm ring3_p1_32k $(GRID_SWEEPS))
 # the columns of the map's tables: final success, return and lone lifts of finished runs
 MAP_METRICS := --finished --metric eval_success_rate,eval_return_per_agent,eval_lone_lift_rate
 results-tables: $(VENV)/.installed
@@ -61,6 +66,7 @@ results-tables: $(VENV)/.installed
 		$(BIN)/avgm-arms compare results/$$s --csv results/$$s/runs.csv > /dev/null || exit 1; fi; done
 	$(BIN)/avgm-arms compare $(COLIFT_MAP) --by env.n_arms,env.penalty,algo $(MAP_METRICS) --table results/landscape/colift_map.md --csv results/landscape/colift_map.csv > /dev/null
 	$(BIN)/avgm-arms compare $(BEAM_MAP) --by env.n_arms,env.penalty,algo $(MAP_METRICS) --table results/landscape/beam_map.md --csv results/landscape/beam_map.csv > /dev/null
+	$(BIN)/avgm-arms compare $(GRID_MAP) $(GRID_330K) --by env.task,env.penalty,algo $(MAP_METRICS) --table results/landscape/grid_map.md --csv results/landscape/grid_map.csv > /dev/null
 	$(BIN)/avgm-arms compare results/landscape/ring3_p1_32k/runs.csv --by algo $(MAP_METRICS) --table results/landscape/ring3_p1_32k.md > /dev/null
 
 # Every results figure of the docs, each one command over the tidy tables in git (tests/test_figures.py
@@ -86,4 +92,5 @@ figures: $(VENV)/.installed
 	$(C) results/landscape/beam_map.csv --where env.n_arms=4 --by algo --rows env.penalty --metric eval_success_rate --title "Co-lift beam, 4 arms (k = 2), 16k" --final-png docs/figures/beam4_penalty_final.png
 	$(C) results/landscape/beam_map.csv --by algo --heatmap env.penalty,env.n_arms --metric eval_success_rate --title "Co-lift, beam (k = N/2), 16k" --heatmap-png docs/figures/beam_map_success.png
 	$(C) results/landscape/colift_map.csv --where env.n_arms=2 --by algo --rows env.penalty --metric eval_success_rate --title "Co-lift 2 arms, 16k" --final-png docs/figures/colift_2arms_penalty_final.png
-	$(C) results/landscape/colift_map.csv $(G) results/paper_baselines/runs.csv --where folder=runs,runs_330k_gamma09_upc24,grid_lift --where env_steps=16000,330000 --where env.penalty=0.3 --by algo --rows env.task --metric eval_return_per_agent --title "3 agents, any 2 lift, P = 0.3: co-lift ring (16k), grid lift (330k, gamma 0.9, 3 updates per episode)" --final-png docs/figures/grid_vs_colift_3agents_p03.png
+	$(C) results/landscape/colift_map.csv results/landscape/grid_map.csv --where env_steps=16000,330000 --where env.penalty=0.3,1 --where env.task=colift,grid_lift --where env.n_arms=3, --by algo --rows env.task,env.penalty --metric eval_return_per_agent --title "3 agents, any 2 lift, P = 0.3 and 1: co-lift ring (16k), grid lift (330k, gamma 0.9, 3 updates per episode)" --final-png docs/figures/grid_vs_colift_3agents.png
+	$(C) results/landscape/grid_map.csv --by algo --rows env.task,env.penalty --metric eval_return_per_agent --title "Grid tasks, 330k (gamma 0.9, 3 updates per episode)" --final-png docs/figures/grid_map_final.png

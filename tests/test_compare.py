@@ -14,7 +14,7 @@ import yaml
 from avgm_arms.cli import main
 from avgm_arms.config import ConfigError
 from avgm_arms.compare import (bootstrap_ci, shared_axes, compare, heatmap_cells, iqm, load_sources, mean_band, read_tidy,
-                               varying_keys, write_tidy)
+                               select, varying_keys, write_tidy)
 
 
 def fake_run(path: Path, algo: str, seed: int, penalty: float, curve: list[float], *, commit: str | None = "a" * 40,
@@ -152,6 +152,20 @@ def test_a_rebuilt_tidy_table_keeps_the_runs_whose_folders_are_gone(tmp_path, ca
         csv.writer(f).writerows([rows[0], *(r[:blank] + [""] + r[blank + 1:] for r in rows[1:])])
     fake_run(study / "runs" / "qmix__1", "qmix", 1, 0.3, [0.0, 0.0])
     assert write_tidy(tidy, load_sources([study])) == 3 * 3
+
+
+def test_where_an_empty_value_keeps_the_runs_without_the_key(tmp_path):
+    """Co-lift runs have ``env.n_arms``, grid runs not: ``env.n_arms=3,`` keeps the 3-arm and the grid runs."""
+    fake_run(tmp_path / "grid", "qmix", 0, 0.3, [0.0])
+    for n in (2, 3):
+        fake_run(tmp_path / f"ring{n}", "qmix", 0, 0.3, [0.0], task="colift")
+        cfg = yaml.safe_load((tmp_path / f"ring{n}" / "config.yaml").read_text())
+        cfg["env"]["n_arms"] = n
+        (tmp_path / f"ring{n}" / "config.yaml").write_text(yaml.safe_dump(cfg))
+    runs = load_sources([tmp_path])
+    kept = select(runs, ["env.n_arms=3,"])
+    assert sorted(r.key("env.task") + r.key("env.n_arms") for r in kept) == ["colift3", "grid_lift"]
+    assert [r.key("env.n_arms") for r in select(runs, ["env.n_arms=3"])] == ["3"]
 
 
 def test_compare_writes_curves_table_and_tidy_table(tmp_path, capsys):
