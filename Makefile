@@ -67,6 +67,7 @@ results-tables: $(VENV)/.installed
 	$(BIN)/avgm-arms compare $(COLIFT_MAP) --by env.n_arms,env.penalty,algo $(MAP_METRICS) --table results/landscape/colift_map.md --csv results/landscape/colift_map.csv > /dev/null
 	$(BIN)/avgm-arms compare $(BEAM_MAP) --by env.n_arms,env.penalty,algo $(MAP_METRICS) --table results/landscape/beam_map.md --csv results/landscape/beam_map.csv > /dev/null
 	$(BIN)/avgm-arms compare $(GRID_MAP) $(GRID_330K) --by env.task,env.penalty,algo $(MAP_METRICS) --table results/landscape/grid_map.md --csv results/landscape/grid_map.csv > /dev/null
+	$(BIN)/avgm-arms compare results/landscape/grid_map.csv --by env.task,env.penalty,algo $(MAP_METRICS) --last 10 --table results/landscape/grid_map_last10.md > /dev/null
 	$(BIN)/avgm-arms compare results/landscape/ring3_p1_32k/runs.csv --by algo $(MAP_METRICS) --table results/landscape/ring3_p1_32k.md > /dev/null
 
 # Every results figure of the docs, each one command over the tidy tables in git (tests/test_figures.py

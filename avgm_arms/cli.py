@@ -89,7 +89,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     compare(args.sources, by=args.by, metrics=args.metric, where=args.where, out=args.out, png=args.png,
             table=args.table, tidy=args.csv, each_seed=args.each_seed, rows=args.rows, target=args.target,
             title=args.title, final_png=args.final_png, heatmap=args.heatmap, heatmap_png=args.heatmap_png,
-            finished=args.finished)
+            finished=args.finished, last=args.last)
     return 0
 
 
@@ -304,6 +304,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="keep the runs whose KEY is one of the values (repeatable; all must hold)")
     p.add_argument("--finished", action="store_true", help="only the runs that finished (a summary.json; a tidy "
                    "table's phase final), not the ones stopped or still running")
+    p.add_argument("--last", type=int, default=None, metavar="K", help="a run's value in the table and the "
+                   "final-value figures: the mean of its last K evaluations instead of the final one")
     p.add_argument("--each-seed", action="store_true", help="one panel per seed instead of mean and band")
     p.add_argument("--rows", default=None, help="keys whose values get one figure row each (e.g. env.task)")
     p.add_argument("--target", type=float, default=None, help="draw this value as a dashed line")

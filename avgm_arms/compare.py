@@ -16,7 +16,9 @@ source), ``run``, ``seed``, ``commit``.
   of the runs' final values, as ``scipy.stats.trim_mean(x, 0.25)`` and rliable's ``aggregate_iqm``) with
   a 95% percentile-bootstrap interval over runs, and every run's value. A final value is the run's
   ``summary.json`` (its final greedy evaluation); a run without one (stopped) counts its last
-  ``metrics.csv`` row and is marked.
+  ``metrics.csv`` row and is marked. ``--last K``: a run's value is instead the mean of its last K logged
+  values of the metric (its last K evaluations), steadier than one 16-episode evaluation for a learner that
+  oscillates; the tidy table keeps the final values.
 * **Final-value figure** (``--final-png``): per group a dot per run, the IQM and its interval, for the
   first ``--metric``; ``--rows`` gives each value its own panel.
 * **Heat map** (``--heatmap X,Y``): per group a map of the first ``--metric``'s final IQM over two keys
@@ -34,7 +36,7 @@ import csv
 import json
 import math
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable, Iterable, Sequence
 
@@ -286,6 +288,22 @@ def read_tidy(path: Path) -> list[Run]:
     return runs
 
 
+def last_mean(runs: list[Run], metrics: Sequence[str], k: int) -> list[Run]:
+    """The runs with each metric's final value replaced by the mean of its last ``k`` logged values
+    (the rows where the metric was logged: an evaluation metric's last k evaluations)."""
+    if k < 1:
+        raise ConfigError(f"--last: expected a count of evaluations >= 1, got {k}")
+    out = []
+    for r in runs:
+        final = dict(r.final)
+        for m in metrics:
+            v = r.curves.get(m)
+            if v is not None and (v := v[~np.isnan(v)]).size:
+                final[m] = float(v[-k:].mean())
+        out.append(replace(r, final=final))
+    return out
+
+
 # -- grouping ---------------------------------------------------------------------------------------
 def parse_keys(text: str | None, runs: list[Run], option: str) -> list[str]:
     names = [k.strip() for k in (text or "").split(",") if k.strip()]
@@ -347,12 +365,14 @@ def aligned(runs: list[Run], metric: str):
 
 
 # -- outputs ----------------------------------------------------------------------------------------
-def final_table(groups: dict[str, list[Run]], by: list[str], metrics: list[str], reps: int = 2000) -> str:
+def final_table(groups: dict[str, list[Run]], by: list[str], metrics: list[str], reps: int = 2000,
+                last: int | None = None) -> str:
     """Markdown: per group its keys (a column each), runs, and per metric the IQM [95% CI] and every
-    run's value."""
+    run's value (``last``: the values are means of the last evaluations, and the headers say so)."""
     head = [*by, "runs"] if by else ["group", "runs"]
     for m in metrics:
-        head += [f"{m} IQM [95% CI]", f"{m} per run"]
+        name = m if last is None else f"{m} (mean of last {last})"
+        head += [f"{name} IQM [95% CI]", f"{name} per run"]
     head += ["wall s (mean)", "commit"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for name, runs in groups.items():
@@ -458,9 +478,9 @@ def plot_curves(groups: dict[str, list[Run]], metrics: list[str], path: Path, *,
 
 
 def plot_final(groups: dict[str, list[Run]], metric: str, path: Path, *, rows: list[str] | None = None,
-               title: str = "", reps: int = 2000) -> None:
+               title: str = "", reps: int = 2000, value: str = "final") -> None:
     """Final values: per group (x) a dot per run, the IQM (bar) and its 95% bootstrap interval
-    (whisker); one panel per value of the ``rows`` keys."""
+    (whisker); one panel per value of the ``rows`` keys. ``value`` names the runs' values on the axis."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -489,7 +509,7 @@ def plot_final(groups: dict[str, list[Run]], metric: str, path: Path, *, rows: l
         ax.set_title(part or metric, fontsize=9)
         ax.grid(alpha=0.3, axis="y")
     for row in axes:
-        row[0].set_ylabel(f"final {metric}")
+        row[0].set_ylabel(f"{value} {metric}")
     fig.suptitle(f"{title}{': ' if title else ''}IQM (bar), 95% bootstrap interval, dots: runs", fontsize=10)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -515,7 +535,7 @@ def heatmap_cells(runs: list[Run], x: str, y: str, metric: str, xs: list[str] | 
 
 def plot_heatmap(groups: dict[str, list[Run]], metric: str, path: Path, x: str, y: str, *, title: str = "",
                  mark: Callable[[Run], bool] | None = None, mark_label: str = "", x_label: str = "",
-                 y_label: str = "") -> None:
+                 y_label: str = "", value: str = "final") -> None:
     """One heat map per group: the IQM of ``metric``'s final values in each (x, y) cell, its value and run
     count written in it; ``mark`` hatches the cells whose (first) run it holds true for (e.g. a predicted
     failure region)."""
@@ -560,9 +580,9 @@ def plot_heatmap(groups: dict[str, list[Run]], metric: str, path: Path, x: str, 
         ax.set_ylabel(y_label or y, fontsize=8)
         ax.set_title(name, fontsize=9)
     if image is not None:
-        fig.colorbar(image, ax=axes.ravel().tolist(), shrink=0.8, label=f"final {metric} (IQM)")
+        fig.colorbar(image, ax=axes.ravel().tolist(), shrink=0.8, label=f"{value} {metric} (IQM)")
     note = f"; hatched: {mark_label}" if mark is not None and mark_label else ""
-    fig.suptitle(f"{title}{': ' if title else ''}IQM of final {metric} per cell (runs){note}", fontsize=9)
+    fig.suptitle(f"{title}{': ' if title else ''}IQM of {value} {metric} per cell (runs){note}", fontsize=9)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=100, bbox_inches="tight")
     plt.close(fig)
@@ -586,9 +606,11 @@ def compare(sources: Sequence[str | Path], by: str | None = "algo", metrics: str
             table: str | Path | None = None, tidy: str | Path | None = None, each_seed: bool = False,
             rows: str | None = None, target: float | None = None, title: str = "", reps: int = 2000,
             final_png: str | Path | None = None, heatmap: str | None = None,
-            heatmap_png: str | Path | None = None, quiet: bool = False, finished: bool = False) -> str:
+            heatmap_png: str | Path | None = None, quiet: bool = False, finished: bool = False,
+            last: int | None = None) -> str:
     """The command: returns (and unless ``quiet`` prints) the final-value table with its code line.
-    ``finished``: leave out the runs without a final evaluation (stopped, or still running)."""
+    ``finished``: leave out the runs without a final evaluation (stopped, or still running). ``last``: a
+    run's value is the mean of its last ``last`` logged values of each metric (table, figures, heat map)."""
     if not sources:
         raise ConfigError("compare: name at least one run directory, folder of runs or tidy table")
     runs = load_sources(sources)
@@ -612,8 +634,9 @@ def compare(sources: Sequence[str | Path], by: str | None = "algo", metrics: str
         heatmap_png = heatmap_png or Path(out) / "heatmap.png"
     metric_list = [m.strip() for m in (metrics or ",".join(DEFAULT_METRICS)).split(",") if m.strip()]
     check_metrics(metric_list, runs)
-    groups = group(runs, by_keys)
-    text = final_table(groups, by_keys, metric_list, reps=reps) + "\n" + commit_note(runs)
+    groups = group(runs if last is None else last_mean(runs, metric_list, last), by_keys)
+    value = "final" if last is None else f"mean of last {last}"
+    text = final_table(groups, by_keys, metric_list, reps=reps, last=last) + "\n" + commit_note(runs)
     if out is not None:
         out = Path(out)
         if out.exists() and not out.is_dir():
@@ -624,9 +647,9 @@ def compare(sources: Sequence[str | Path], by: str | None = "algo", metrics: str
     if png is not None:
         plot_curves(groups, metric_list, Path(png), each_seed=each_seed, rows=row_keys, target=target, title=title)
     if final_png is not None:
-        plot_final(groups, metric_list[0], Path(final_png), rows=row_keys, title=title, reps=reps)
+        plot_final(groups, metric_list[0], Path(final_png), rows=row_keys, title=title, reps=reps, value=value)
     if heatmap is not None:
-        plot_heatmap(groups, metric_list[0], Path(heatmap_png), *heat_keys, title=title)
+        plot_heatmap(groups, metric_list[0], Path(heatmap_png), *heat_keys, title=title, value=value)
     if table is not None:
         Path(table).parent.mkdir(parents=True, exist_ok=True)
         Path(table).write_text(text)

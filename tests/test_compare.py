@@ -168,6 +168,26 @@ def test_where_an_empty_value_keeps_the_runs_without_the_key(tmp_path):
     assert [r.key("env.n_arms") for r in select(runs, ["env.n_arms=3"])] == ["3"]
 
 
+def test_last_k_is_the_mean_of_the_last_k_evaluations(tmp_path):
+    """An oscillating run: success 0, 0.5, 1, 0 (return 10x). Its final value is 0; the mean of the last 2
+    evaluations is (1 + 0) / 2 = 0.5, of the last 3 (0.5 + 1 + 0) / 3 = 0.5, of the last 10 (all 4) 0.375;
+    the tidy table keeps the final value."""
+    fake_run(tmp_path / "runs" / "a0", "avgm", 0, 0.3, [0.0, 0.5, 1.0, 0.0])
+    src = [tmp_path / "runs"]
+
+    def cells(**kw):
+        row = compare(src, quiet=True, metrics="eval_success_rate,eval_return_per_agent", **kw).splitlines()[2]
+        return row.split(" | ")[3], row.split(" | ")[5]  # each metric's value for the one run
+
+    assert cells() == ("0.000", "0.000")
+    assert cells(last=2) == ("0.500", "5.000")
+    assert cells(last=3) == ("0.500", "5.000")
+    assert cells(last=10) == ("0.375", "3.750")
+    assert "eval_success_rate (mean of last 2) IQM" in compare(src, quiet=True, last=2)
+    compare(src, quiet=True, last=2, tidy=tmp_path / "t.csv")
+    assert read_tidy(tmp_path / "t.csv")[0].final["eval_success_rate"] == 0.0
+
+
 def test_compare_writes_curves_table_and_tidy_table(tmp_path, capsys):
     for seed in range(2):
         fake_run(tmp_path / "runs" / f"a{seed}", "avgm", seed, 0.3, [0.0, 0.5 + seed / 2])
@@ -210,6 +230,7 @@ def test_heatmap_cells_are_the_iqm_of_each_cells_runs(tmp_path, capsys):
     (["--heatmap", "env.penalty"], "--heatmap: expected two keys X,Y, got 'env.penalty'"),
     (["--heatmap", "env.penalty,env.n_arms"], "--heatmap: 'env.n_arms' is not a key"),
     (["--heatmap-png", "h.png"], "--heatmap-png: name the two keys with --heatmap X,Y"),
+    (["--last", "0"], "--last: expected a count of evaluations >= 1, got 0"),
 ])
 def test_bad_arguments_are_one_line_and_exit_2(tmp_path, capsys, argv, needle):
     fake_run(tmp_path / "runs" / "a0", "avgm", 0, 0.3, [0.0, 1.0])
