@@ -293,6 +293,9 @@ class TrainSection(StrictModel):
     eval_episodes: int = Field(32, ge=1, description="greedy episodes per evaluation")
     checkpoint_interval: int = Field(20_000, ge=1, description="env steps between checkpoints")
     save_buffer: bool = Field(True, description="checkpoints hold the replay buffer (exact resume)")
+    snapshots: int = Field(0, ge=0, le=1000, description="keep the learner's networks at step 0 and at this many "
+                           "evenly spaced points of training, as snapshots/learner_<env_steps>.pt, for analyses "
+                           "over training (tools/interpret_avgm.py --over-training); 0: off")
     record_every: int = Field(0, ge=0, description="record an evaluation episode every k evaluations (0: off)")
     progress: bool = Field(True, description="show a progress bar")
     physics_threads: int = Field(0, ge=0, description="threads that step the n_envs co-lift simulations "

@@ -8,6 +8,7 @@ options (``learner.config_key``). A run directory holds
     metrics.csv     one row per greedy evaluation (appended; cut back to the checkpoint on resume)
     tb/             TensorBoard events (a resume purges the steps after its checkpoint)
     checkpoint.pt   learner, buffer, random streams and counters (atomic)
+    snapshots/      with train.snapshots: the learner alone at evenly spaced steps (learner_<env_steps>.pt)
     summary.json    the final evaluation and the provenance (atomic), once the run has finished
     .lock           held by the one process writing the directory
 
@@ -46,6 +47,7 @@ from avgm_arms.learners import MAVENConfig
 from avgm_arms.learners.base import resolve_device
 
 CHECKPOINT_FORMAT = "avgm-arms checkpoint 1"
+SNAPSHOT_FORMAT = "avgm-arms learner snapshot 1"
 #: what every checkpoint holds (RunDir.save_checkpoint; older ones lack only "format")
 CHECKPOINT_KEYS = {"learner", "buffer", "rng", "act_gen", "torch_rng", "counters", "window", "last_eval"}
 #: packages whose versions every run records
@@ -219,7 +221,7 @@ class RunBusy(ConfigError):
 class RunDir:
     """One run's directory, locked for writing by this process. Open with :meth:`create` or :meth:`open`."""
 
-    OWN = ("config.yaml", "metrics.csv", "summary.json", "checkpoint.pt", "tb", "recordings", ".lock")
+    OWN = ("config.yaml", "metrics.csv", "summary.json", "checkpoint.pt", "tb", "recordings", "snapshots", ".lock")
 
     def __init__(self, path: Path):
         try:
@@ -357,6 +359,7 @@ class RunDir:
         for name in ("metrics.csv", "summary.json"):
             (self.path / name).unlink(missing_ok=True)
         shutil.rmtree(self.path / "tb", ignore_errors=True)
+        shutil.rmtree(self.path / "snapshots", ignore_errors=True)
 
     def is_ours(self) -> bool:
         """Written by ``avgm-arms train``: its config.yaml carries the provenance train writes."""
@@ -460,6 +463,20 @@ class RunDir:
     def load_checkpoint(self) -> dict[str, Any]:
         return read_checkpoint(self.checkpoint)
 
+    @property
+    def snapshot_dir(self) -> Path:
+        return self.path / "snapshots"
+
+    def save_snapshot(self, env_steps: int, learner_state: dict[str, Any]) -> None:
+        self.snapshot_dir.mkdir(exist_ok=True)
+        atomic_save({"format": SNAPSHOT_FORMAT, "env_steps": env_steps, "learner": learner_state},
+                    self.snapshot_dir / f"learner_{env_steps:09d}.pt")
+
+    def snapshots(self) -> list[tuple[int, Path]]:
+        """(env steps, file) of every kept snapshot, in training order."""
+        found = sorted(self.snapshot_dir.glob("learner_*.pt")) if self.snapshot_dir.is_dir() else []
+        return [(int(p.stem.split("_")[1]), p) for p in found if p.stem.split("_")[1].isdigit()]
+
 
 def check_resume_compatible(saved: RunConfig, new: RunConfig) -> None:
     """A resumed run keeps its networks: ``algo``, ``model``, the algorithm's options and the task's
@@ -510,8 +527,20 @@ def config_changes(saved: RunConfig, new: RunConfig) -> list[str]:
     return [f"{k} ({before.get(k)!r} -> {after.get(k)!r})" for k in keys if before.get(k) != after.get(k)]
 
 
-def load_run(run_dir: str | Path, overrides: list[str] = ()) -> tuple[Any, Any]:
-    """A run directory's (env, learner) with the learner restored from its latest checkpoint.
+def read_snapshot(path: Path) -> dict[str, Any]:
+    """A learner snapshot written by :meth:`RunDir.save_snapshot`; anything else is a one-line error."""
+    try:
+        state = torch.load(path, weights_only=False, map_location="cpu")
+    except Exception as exc:  # a torn, empty or foreign file
+        raise ConfigError(f"{path} is not a readable snapshot ({type(exc).__name__})") from None
+    if not isinstance(state, dict) or state.get("format") != SNAPSHOT_FORMAT or "learner" not in state:
+        raise ConfigError(f"{path} is not an avgm-arms learner snapshot of this version")
+    return state
+
+
+def load_run(run_dir: str | Path, overrides: list[str] = (), snapshot: int | None = None) -> tuple[Any, Any]:
+    """A run directory's (env, learner) with the learner restored from its latest checkpoint, or from
+    its snapshot at env step ``snapshot`` (``train.snapshots``).
 
     ``overrides`` (``env.n_arms=5`` ...) build another env for the trained policy (zero-shot transfer):
     the agents share one network, so any agent count works as long as each agent's observation and
@@ -521,12 +550,19 @@ def load_run(run_dir: str | Path, overrides: list[str] = ()) -> tuple[Any, Any]:
     cfg = resolve_config(run.saved_config())
     trained_env = env_from_config(cfg.env_model)
     learner = learner_class(cfg.algo)(trained_env.info, cfg)
-    state = run.load_checkpoint()
+    if snapshot is None:
+        source, state = run.checkpoint, run.load_checkpoint()
+    else:
+        kept = dict(run.snapshots())
+        if snapshot not in kept:
+            have = ", ".join(map(str, kept)) or "none (train with train.snapshots=10)"
+            raise ConfigError(f"snapshot: {run.path} has no snapshot at env step {snapshot}; it has {have}")
+        source, state = kept[snapshot], read_snapshot(kept[snapshot])
     try:
         learner.load_state_dict(state["learner"])
     except (RuntimeError, KeyError) as err:  # a checkpoint written by another version of the networks
         first = str(err).strip().splitlines()[-1].strip()
-        raise ConfigError(f"{run.checkpoint} does not match this version's {cfg.algo} networks: {first}") from None
+        raise ConfigError(f"{source} does not match this version's {cfg.algo} networks: {first}") from None
     changes = env_overrides(overrides, "RUN")
     if not changes:
         return trained_env, learner

@@ -142,9 +142,12 @@ class Trainer:
         bar = tqdm(total=cfg.env_steps, initial=min(self.env_steps, cfg.env_steps), unit="step",
                    disable=not t.progress, dynamic_ncols=True)
         start = time.perf_counter() - self.wall
+        if t.snapshots and self.env_steps == 0:
+            self.run.save_snapshot(0, self.learner.state_dict())
         pool = ThreadPoolExecutor(1, thread_name_prefix="collect") if t.async_collect else None
         try:
             while self.env_steps < cfg.env_steps:
+                round_start = self.env_steps
                 eps = self.epsilon()
                 seeds = [int(s) for s in self.rng.integers(0, 2**31 - 1, size=t.n_envs)]
                 if pool is None:  # collect, then update with the new episodes in the buffer
@@ -166,6 +169,7 @@ class Trainer:
                     while self.next_eval <= self.env_steps:
                         self.next_eval += t.eval_interval
                     self.evaluate_and_log(bar)
+                self.maybe_snapshot(round_start)
                 if self.env_steps >= self.next_ckpt:
                     while self.next_ckpt <= self.env_steps:
                         self.next_ckpt += t.checkpoint_interval
@@ -299,6 +303,14 @@ class Trainer:
                         seed=eval_seeds(self.cfg.seed, 1)[0])
 
     # -- checkpoints ----------------------------------------------------------------------------------
+    def maybe_snapshot(self, before: int) -> None:
+        """train.snapshots: keep the learner when the round from ``before`` crossed one of the evenly spaced
+        points k * env_steps / snapshots (the last: the end). They follow from the step counts alone, so
+        a resumed run keeps the same ones."""
+        n, total = self.cfg.train.snapshots, self.cfg.env_steps
+        if n and (self.env_steps * n) // total > (before * n) // total:
+            self.run.save_snapshot(self.env_steps, self.learner.state_dict())
+
     def save_checkpoint(self) -> None:
         state = {
             "learner": self.learner.state_dict(),

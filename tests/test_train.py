@@ -380,3 +380,38 @@ def test_async_collection_acts_one_round_behind_the_updates(tmp_path, monkeypatc
         if updated and r + 1 < rounds:  # the next round acts with what these updates made
             assert all(torch.equal(p, q) for p, q in zip(log["acted"][r + 1], log["after"][r]))
     assert changed >= rounds // 2  # updates ran in most rounds, beside the collection
+
+
+# -- snapshots over training ------------------------------------------------------------------------------
+def test_snapshots_keep_the_learner_at_evenly_spaced_steps_and_change_nothing(tmp_path):
+    """train.snapshots=4 over 800 env steps (8 per round): the learner at 0, 200, 400, 600 and 800; the
+    run's rows are those of the same run without snapshots; the last is the final checkpoint's learner,
+    the first the untrained one; an absent step is a one-line error naming those kept."""
+    import torch
+
+    from avgm_arms.config import ConfigError
+    from avgm_arms.run import RunDir, load_run
+
+    args = QUIET + ["algo=avgm", "env_steps=800", "train.eval_interval=400"]
+    train(MATRIX, args, out=tmp_path / "plain")
+    train(MATRIX, args + ["train.snapshots=4"], out=tmp_path / "kept")
+    assert rows(tmp_path / "plain") == rows(tmp_path / "kept")
+    assert not (tmp_path / "plain" / "snapshots").exists()
+    assert [s for s, _ in RunDir(tmp_path / "kept").snapshots()] == [0, 200, 400, 600, 800]
+
+    def params(learner):
+        return torch.cat([p.detach().flatten() for p in learner.nets.parameters()])
+
+    _, final = load_run(tmp_path / "kept")
+    _, last = load_run(tmp_path / "kept", snapshot=800)
+    _, first = load_run(tmp_path / "kept", snapshot=0)
+    _, middle = load_run(tmp_path / "kept", snapshot=400)
+    assert torch.equal(params(final), params(last))
+    assert not torch.equal(params(first), params(last)) and not torch.equal(params(middle), params(last))
+    env, _ = load_run(tmp_path / "kept")
+    torch.manual_seed(0)  # the run's seed: its networks as built, before any update
+    assert torch.equal(params(first), params(type(final)(env.info, final.cfg)))
+    with pytest.raises(ConfigError, match="no snapshot at env step 300; it has 0, 200, 400, 600, 800"):
+        load_run(tmp_path / "kept", snapshot=300)
+    with pytest.raises(ConfigError, match="none"):
+        load_run(tmp_path / "plain", snapshot=0)

@@ -9,9 +9,17 @@ agents at one cargo (the appendix's schematic: agents above, left and right of i
     the cargo) and of staying, given that both others lift, that one lifts (the pivotal case) or
     that both stay.
 
-Both for the untrained networks (same seed) and the run's latest checkpoint.
+Both for the untrained networks (same seed) and the run's latest checkpoint. A 3-arm co-lift run is
+analysed the same way at its own state: every arm on its handle, lift = ``grasp_lift``, stay = ``idle``.
 
     .venv/bin/python tools/interpret_avgm.py RUN_DIR --png results/grid/interpret.png [--md FILE]
+
+Over training (the paper's figure, both panels), from a run trained with ``train.snapshots=10``: the
+analysis at every snapshot into a tidy table (env_steps, agent, measure, value; see ``measures``), then
+the figure from one or more such tables (the Makefile's ``figures`` line):
+
+    .venv/bin/python tools/interpret_avgm.py RUN_DIR --over-training results/analysis/interpret_grid.csv
+    .venv/bin/python tools/interpret_avgm.py --draw A.csv B.csv --titles "grid lift" "co-lift" --png FIG.png
 """
 
 from __future__ import annotations
@@ -40,15 +48,29 @@ CONDITIONS = ("lift", "one", "stay")
 CONDITION_LABEL = {"lift": "both others lift", "one": "one other lifts", "stay": "both others stay"}
 
 
-def analyse(env, learner):
+def scene(env):
+    """The interpretability state of the run's task: (obs, visible, relative) as (1, 1, N, ...) tensors,
+    each agent's lifting action and the stay action. Grid lift: the paper's Table 3 (agents above, left
+    and right of one cargo); co-lift: every arm on its handle (one ``reach`` macro-step from reset, seed 0)."""
     names = list(env.info.action_names)
-    obs, infos = env.place(AGENTS, (CARGO,) + OTHER_CARGO, seed=0)
     agents = env.possible_agents
+    if hasattr(env, "place"):
+        obs, infos = env.place(AGENTS, (CARGO,) + OTHER_CARGO, seed=0)
+        lift, stay = [names.index(x) for x in LIFT], names.index("stay")
+    else:
+        env.reset(seed=0)
+        obs, _, _, _, infos = env.step({a: names.index("reach") for a in agents})
+        lift, stay = [names.index("grasp_lift")] * len(agents), names.index("idle")
     o = torch.from_numpy(np.stack([obs[a] for a in agents]))[None, None]  # (1, 1, N, O)
     vis = torch.from_numpy(np.stack([infos[a]["visible"] for a in agents]))[None, None]
     rel = torch.from_numpy(np.stack([infos[a]["relative"] for a in agents]))[None, None]
-    lift = [names.index(x) for x in LIFT]
-    stay = names.index("stay")
+    return o, vis, rel, lift, stay
+
+
+def analyse(env, learner):
+    names = list(env.info.action_names)
+    agents = env.possible_agents
+    o, vis, rel, lift, stay = scene(env)
     with torch.no_grad():
         x = learner.agent_inputs(o)
         coll, alone = learner.critic_values("", x)
@@ -80,20 +102,135 @@ def analyse(env, learner):
                 q = learner.nets["coll_head"](feat[0, 0, i], codes[key])
                 phi[(i, cond)] = {"lift": float(q[lift[i]] - q[lazy[i]]), "stay": float(q[stay] - q[lazy[i]]), "z": int(z)}
         out = learner.explain(o[:, 0], None, visible=vis[:, 0], relative=rel[:, 0])
-    return {"zmap": zmap, "phi": phi, "names": names, "lazy": [names[int(v)] for v in lazy],
+    return {"zmap": zmap, "codes": codes, "lift": lift, "phi": phi, "names": names,
+            "lazy": [names[int(v)] for v in lazy],
             "greedy": [names[int(v)] for v in out["q_p"][0].argmax(-1)],
             "z_star": out["z"][0].argmax(-1).tolist() if out["z"].dim() == 3 else out["z"][0].tolist()}
 
 
+#: the measures over training, as the tidy table's "measure" column
+PHI_MEASURES = tuple(f"phi_{act}_given_{cond}" for cond in CONDITIONS for act in ("lift", "stay"))
+CODE_MEASURES = ("d_both_vs_neither", "d_both_vs_one", "d_one_vs_neither", "d_within_neither",
+                 "same_category_one", "same_category_neither", "categories")
+
+
+def measures(r) -> list[tuple[int, str, float]]:
+    """(agent, measure, value) rows of one analysis: the marginal contributions phi(lift | ...) and
+    phi(stay | ...), and how the encoder's output for the two others' joint actions falls into groups by
+    how many of them lift (both, one, neither): the mean distance between the codes of two groups (a
+    categorical code counts as one-hot), the spread within "neither", the share of the one-lifts and
+    neither-lifts pairs put in the both-lift pair's category (argmax), and the categories used."""
+    rows = []
+    n, a = r["zmap"].shape[:2]
+    for i in range(n):
+        others = [j for j in range(n) if j != i]
+        for cond in CONDITIONS:
+            for act in ("lift", "stay"):
+                rows.append((i, f"phi_{act}_given_{cond}", r["phi"][(i, cond)][act]))
+        z = r["zmap"][i]
+        size = z.max() + 1
+        vec = {}
+        for key, code in r["codes"].items():
+            if key[0] == i:
+                code = code.float()
+                vec[key[1:]] = code if code.dim() else torch.nn.functional.one_hot(code.long(), max(size, 2)).float()
+        lifts = {(b1, b2): (b1 == r["lift"][others[0]]) + (b2 == r["lift"][others[1]]) for b1 in range(a) for b2 in range(a)}
+        group = {g: [k for k, v in lifts.items() if v == g] for g in (2, 1, 0)}
+
+        def dist(g1, g2):
+            d = [float((vec[p] - vec[q]).norm()) for p in group[g1] for q in group[g2] if p != q]
+            return float(np.mean(d))
+
+        both = group[2][0]
+        rows += [(i, "d_both_vs_neither", dist(2, 0)), (i, "d_both_vs_one", dist(2, 1)),
+                 (i, "d_one_vs_neither", dist(1, 0)), (i, "d_within_neither", dist(0, 0)),
+                 (i, "same_category_one", float(np.mean([z[k] == z[both] for k in group[1]]))),
+                 (i, "same_category_neither", float(np.mean([z[k] == z[both] for k in group[0]]))),
+                 (i, "categories", float(len(np.unique(z))))]
+    return rows
+
+
+def over_training(run_dir: str, csv_path: str) -> None:
+    """Analyse every snapshot of the run (``train.snapshots``) and write the tidy table."""
+    from avgm_arms.run import RunDir
+
+    steps = [s for s, _ in RunDir(Path(run_dir)).snapshots()]
+    if not steps:
+        raise SystemExit(f"{run_dir}: no snapshots (train with train.snapshots=10)")
+    out = ["env_steps,agent,measure,value"]
+    for step in steps:
+        env, learner = load_run(run_dir, snapshot=step)
+        out += [f"{step},{i},{m},{v:.6g}" for i, m, v in measures(analyse(env, learner))]
+        print(f"snapshot {step}: analysed")
+    Path(csv_path).parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(csv_path).with_suffix(".tmp")
+    tmp.write_text("\n".join(out) + "\n")
+    tmp.replace(csv_path)
+    print(f"wrote {csv_path}")
+
+
+def draw_over_training(csv_paths: list[str], titles: list[str], png: str) -> None:
+    """One column per run: top, the encoder's output by group (code distances); bottom,
+    phi(lift) - phi(stay) given both others lift, one lifts, both stay; the mean over the agents, the
+    agents' range shaded."""
+    import csv
+
+    fig, axes = plt.subplots(2, len(csv_paths), figsize=(6.5 * len(csv_paths), 8), squeeze=False)
+    for col, (path, title) in enumerate(zip(csv_paths, titles)):
+        data: dict[str, dict[int, list[float]]] = {}
+        with open(path, newline="") as f:
+            for row in csv.DictReader(f):
+                data.setdefault(row["measure"], {}).setdefault(int(row["env_steps"]), []).append(float(row["value"]))
+
+        def band(ax, values: dict[int, list[float]], label, **kw):
+            xs = sorted(values)
+            v = np.array([values[x] for x in xs])
+            line, = ax.plot(xs, v.mean(1), marker="o", ms=3, label=label, **kw)
+            ax.fill_between(xs, v.min(1), v.max(1), color=line.get_color(), alpha=0.15)
+
+        ax = axes[0, col]
+        for m, label in (("d_both_vs_neither", "both lift vs neither lifts"),
+                         ("d_one_vs_neither", "one lifts vs neither lifts"),
+                         ("d_both_vs_one", "both lift vs one lifts"),
+                         ("d_within_neither", "within neither lifts (spread)")):
+            band(ax, data[m], label, ls=":" if m == "d_within_neither" else "-")
+        ax.set_title(f"{title}\nencoder output for the two others' joint actions", fontsize=9)
+        ax.set_ylabel("mean distance between codes")
+        ax.legend(fontsize=7)
+        ax = axes[1, col]
+        for cond in CONDITIONS:
+            diff = {s: [l - st for l, st in zip(data[f"phi_lift_given_{cond}"][s], data[f"phi_stay_given_{cond}"][s])]
+                    for s in data[f"phi_lift_given_{cond}"]}
+            band(ax, diff, f"phi(lift) - phi(stay) | {CONDITION_LABEL[cond]}")
+        ax.axhline(0, color="k", lw=0.5)
+        ax.set_xlabel("env steps")
+        ax.set_title("marginal contribution at the interpretability state", fontsize=9)
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(png, dpi=110)
+    print(f"wrote {png}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("run_dir")
+    ap.add_argument("run_dir", nargs="?")
     ap.add_argument("--png", default=None)
     ap.add_argument("--md", default=None)
+    ap.add_argument("--over-training", metavar="CSV", default=None,
+                    help="analyse every snapshot of RUN_DIR (train.snapshots) into this tidy table")
+    ap.add_argument("--draw", metavar="CSV", nargs="+", default=None,
+                    help="draw the over-training figure (--png) from these tidy tables, one column each")
+    ap.add_argument("--titles", nargs="+", default=None, help="one title per --draw table")
     args = ap.parse_args()
+    if args.draw:
+        draw_over_training(args.draw, args.titles or args.draw, args.png)
+        return
+    if args.over_training:
+        over_training(args.run_dir, args.over_training)
+        return
     env, trained = load_run(args.run_dir)
     if not hasattr(trained, "candidate_categories") or env.info.n_agents != 3:
-        raise SystemExit(f"{args.run_dir}: expected a 3-agent grid-lift AVGM run")
+        raise SystemExit(f"{args.run_dir}: expected a 3-agent grid-lift or co-lift AVGM run")
     torch.manual_seed(trained.cfg.seed)
     initial = type(trained)(env.info, copy.deepcopy(trained.cfg))
     results = {"initial (untrained)": analyse(env, initial), "trained": analyse(env, trained)}
