@@ -53,12 +53,23 @@ BEAM_MAP := $(foreach s,$(BEAM_SWEEPS),results/landscape/$(s)/runs.csv)
 GRID_SWEEPS := grid_lift_p1 grid_pursuit grid_triplelift
 GRID_MAP := $(foreach s,$(GRID_SWEEPS),results/landscape/$(s)/runs.csv) results/grid/runs.csv results/paper_baselines/runs.csv
 GRID_330K := --where folder=runs,runs_330k_gamma09_upc24,grid_lift --where env_steps=330000
+# issue 28's analyses: the credit ablations (their sweeps beside the greedy runs of the same schedule: grid
+# lift P = 0.3 in results/grid's runs_330k_gamma09_upc24, co-lift ring (4, 3) in the landscape's AVGM
+# sweeps) and the interpretability runs (train.snapshots=10)
+ANALYSIS_SWEEPS := grid_credit_p03 colift4_credit interpret
+CREDIT_GRID := results/analysis/grid_credit_p03/runs.csv results/analysis/interpret/runs.csv results/grid/runs.csv
+CREDIT_GRID_RUNS := --where algo=avgm --where env.task=grid_lift --where env_steps=330000 --where env.penalty=0.3 \
+	--where folder=runs,grid_lift_p03,runs_330k_gamma09_upc24
+INTERPRET := results/analysis/interpret/grid_lift_p03.csv results/analysis/interpret/colift_3arms.csv \
+	--titles "grid lift, P = 0.3, AVGM seed 0 (330k)" "co-lift ring (3, 2), P = 0.3, AVGM seed 0 (16k)"
+CREDIT_COLIFT := results/analysis/colift4_credit/runs.csv results/landscape/ring4_p03_avgm_v3/runs.csv results/landscape/ring4_p03_avgm/runs.csv
 # The tidy table of each study (results/STUDY/runs.csv, in git), from its raw run folders, which are not
 # in git: a study without any on this disk keeps its table, and a rebuilt table keeps the runs whose
 # folders are gone (compare.write_tidy).
 STUDIES := paper_baselines colift_2arms colift_2arms_P0 colift_2arms_seed2_diagnosis colift_avgm_v2 colift_avgm_v3 \
 	colift_more_arms grid matrix matrix_kofn transfer landscape/eq5/matrix landscape/eq5/matrix_3agents \
-	$(addprefix landscape/,$(RING_SWEEPS) $(BEAM_SWEEPS) ring4_p03_avgm ring3_p1_32k $(GRID_SWEEPS))
+	$(addprefix landscape/,$(RING_SWEEPS) $(BEAM_SWEEPS) ring4_p03_avgm ring3_p1_32k $(GRID_SWEEPS)) \
+	$(addprefix analysis/,$(ANALYSIS_SWEEPS))
 # the columns of the map's tables: final success, return and lone lifts of finished runs
 MAP_METRICS := --finished --metric eval_success_rate,eval_return_per_agent,eval_lone_lift_rate
 results-tables: $(VENV)/.installed
@@ -69,6 +80,10 @@ results-tables: $(VENV)/.installed
 	$(BIN)/avgm-arms compare $(GRID_MAP) $(GRID_330K) --by env.task,env.penalty,algo $(MAP_METRICS) --table results/landscape/grid_map.md --csv results/landscape/grid_map.csv > /dev/null
 	$(BIN)/avgm-arms compare results/landscape/grid_map.csv --by env.task,env.penalty,algo $(MAP_METRICS) --last 10 --table results/landscape/grid_map_last10.md > /dev/null
 	$(BIN)/avgm-arms compare results/landscape/ring3_p1_32k/runs.csv --by algo $(MAP_METRICS) --table results/landscape/ring3_p1_32k.md > /dev/null
+	$(BIN)/avgm-arms compare $(CREDIT_GRID) $(CREDIT_GRID_RUNS) --by avgm.credit,folder $(MAP_METRICS) --table results/analysis/credit_grid.md > /dev/null
+	$(BIN)/avgm-arms compare $(CREDIT_GRID) $(CREDIT_GRID_RUNS) --by avgm.credit,folder $(MAP_METRICS) --last 10 --table results/analysis/credit_grid_last10.md > /dev/null
+	$(BIN)/avgm-arms compare $(CREDIT_COLIFT) --where algo=avgm --by avgm.credit,folder $(MAP_METRICS) --table results/analysis/credit_colift4.md > /dev/null
+	$(BIN)/python tools/interpret_avgm.py --draw $(INTERPRET) --table results/analysis/interpret/over_training.md > /dev/null
 
 # Every results figure of the docs, each one command over the tidy tables in git (tests/test_figures.py
 # runs these lines).
@@ -95,3 +110,6 @@ figures: $(VENV)/.installed
 	$(C) results/landscape/colift_map.csv --where env.n_arms=2 --by algo --rows env.penalty --metric eval_success_rate --title "Co-lift 2 arms, 16k" --final-png docs/figures/colift_2arms_penalty_final.png
 	$(C) results/landscape/colift_map.csv results/landscape/grid_map.csv --where env_steps=16000,330000 --where env.penalty=0.3,1 --where env.task=colift,grid_lift --where env.n_arms=3, --by algo --rows env.task,env.penalty --metric eval_return_per_agent --title "3 agents, any 2 lift, P = 0.3 and 1: co-lift ring (16k), grid lift (330k, gamma 0.9, 3 updates per episode)" --final-png docs/figures/grid_vs_colift_3agents.png
 	$(C) results/landscape/grid_map.csv --by algo --rows env.task,env.penalty --metric eval_return_per_agent --title "Grid tasks, 330k (gamma 0.9, 3 updates per episode)" --final-png docs/figures/grid_map_final.png
+	$(BIN)/python tools/interpret_avgm.py --draw results/analysis/interpret/grid_lift_p03.csv results/analysis/interpret/colift_3arms.csv --titles "grid lift, P = 0.3, AVGM seed 0 (330k)" "co-lift ring (3, 2), P = 0.3, AVGM seed 0 (16k)" --png docs/figures/interpret_over_training.png
+	$(C) results/analysis/grid_credit_p03/runs.csv results/analysis/interpret/runs.csv $(G) --where algo=avgm --where env.task=grid_lift --where env_steps=330000 --where env.penalty=0.3 --where folder=runs,grid_lift_p03,runs_330k_gamma09_upc24 --finished --by avgm.credit --metric eval_return_per_agent,eval_success_rate,eval_lone_lift_rate --title "Grid lift P = 0.3, AVGM's credit (blank: greedy, the paper's), 330k" --png docs/figures/credit_ablation_grid_p03.png
+	$(C) results/analysis/colift4_credit/runs.csv results/landscape/ring4_p03_avgm_v3/runs.csv results/landscape/ring4_p03_avgm/runs.csv --where algo=avgm --finished --by avgm.credit --metric eval_success_rate,eval_return_per_agent --title "Co-lift ring (4, 3), P = 0.3, AVGM's credit (blank: greedy, the paper's), 48k" --png docs/figures/credit_ablation_colift4.png

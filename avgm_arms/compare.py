@@ -26,7 +26,7 @@ source), ``run``, ``seed``, ``commit``.
 * **Tidy table**: one row per run and logged step (``phase`` ``train``) plus one row per run with its
   final values (``phase`` ``final``, or ``stopped``): the columns before ``phase`` are the run's keys
   (``run``, ``folder``, ``commit``, ``seed``, ``algo``, ``dirty``, ``env.task``, ``env_steps`` and every
-  config key that varies among the runs),
+  config key that varies among the runs or that sets an algorithm's option away from its default),
   the columns after ``env_steps`` its metrics.
 """
 
@@ -212,6 +212,22 @@ def varying_keys(runs: list[Run]) -> list[str]:
     return [k for k in names if len({r.key(k) for r in runs}) > 1]
 
 
+def set_keys(runs: list[Run]) -> list[str]:
+    """Options of a run's own algorithm section (``avgm.*``, ``wqmix.*`` ...) that it sets away from their
+    defaults, so that a study of one such value (every run ``avgm.credit=none``) still names it."""
+    from avgm_arms.learners import ALGOS, learner_class
+    from avgm_arms.run import RunConfig
+
+    found: dict[str, None] = {}
+    for r in runs:
+        section = learner_class(r.key("algo")).config_key if r.key("algo") in ALGOS else None
+        if section is None:
+            continue
+        defaults = key_texts({section: RunConfig.model_fields[section].default.model_dump()})
+        found.update((k, None) for k, v in defaults.items() if k in r.keys and r.key(k) != v)
+    return list(found)
+
+
 def same_run(a: Run, b: Run) -> bool:
     """Two rows of tidy tables are one run when they agree on its folder name, seed, algorithm and every
     ``env.*`` key both record (a rerun at another commit is the same run, newer; an older table may
@@ -236,7 +252,8 @@ def write_tidy(path: Path, runs: list[Run], keep: bool = True) -> int:
                   file=sys.stderr)
         runs = [*kept, *runs]
     env = env_keys(runs)
-    keys = [*ALWAYS_KEYS, *META_KEYS, *env, *(k for k in varying_keys(runs) if k not in env)]
+    extra = dict.fromkeys([*varying_keys(runs), *sorted(set_keys(runs))])
+    keys = [*ALWAYS_KEYS, *META_KEYS, *env, *(k for k in extra if k not in env)]
     metrics = sorted({m for r in runs for m in (*r.curves, *r.final)} - {"env_steps"})
     rows = []
     for r in runs:
@@ -329,9 +346,12 @@ def select(runs: list[Run], where: list[str]) -> list[Run]:
 
 
 def group(runs: list[Run], by: list[str]) -> dict[str, list[Run]]:
+    """Runs by their values of ``by``, labelled "v1 / v2"; a run without a key (a tidy table that did not
+    record it: the value its whole study shared) shows it as "(blank)"."""
     groups: dict[str, list[Run]] = {}
     for r in sorted(runs, key=lambda r: ([_value_order(r.key(k)) for k in by], _seed_order(r))):
-        groups.setdefault(" / ".join(r.key(k) for k in by) or "all runs", []).append(r)
+        label = " / ".join(r.key(k) or "(blank)" for k in by) if by else "all runs"
+        groups.setdefault(label, []).append(r)
     return groups
 
 

@@ -13,7 +13,7 @@ import yaml
 
 from avgm_arms.cli import main
 from avgm_arms.config import ConfigError
-from avgm_arms.compare import (bootstrap_ci, shared_axes, compare, heatmap_cells, iqm, load_sources, mean_band, read_tidy,
+from avgm_arms.compare import (bootstrap_ci, shared_axes, compare, group, heatmap_cells, iqm, load_sources, mean_band, read_tidy,
                                select, varying_keys, write_tidy)
 
 
@@ -166,6 +166,22 @@ def test_where_an_empty_value_keeps_the_runs_without_the_key(tmp_path):
     kept = select(runs, ["env.n_arms=3,"])
     assert sorted(r.key("env.task") + r.key("env.n_arms") for r in kept) == ["colift3", "grid_lift"]
     assert [r.key("env.n_arms") for r in select(runs, ["env.n_arms=3"])] == ["3"]
+    assert set(group(runs, ["env.n_arms"])) == {"(blank)", "2", "3"} and list(group(runs, [])) == ["all runs"]
+
+
+def test_a_tidy_table_names_an_option_set_away_from_its_default_in_every_run(tmp_path):
+    """A study whose one run sets avgm.credit=none (z_dim at its default, 32) has an avgm.credit column and
+    no avgm.z_dim one; a study at the defaults has neither."""
+    for name, credit in (("ablation", "none"), ("default", "greedy")):
+        fake_run(tmp_path / name / "r", "avgm", 0, 0.3, [0.0])
+        cfg = yaml.safe_load((tmp_path / name / "r" / "config.yaml").read_text())
+        cfg["avgm"] = {"credit": credit, "z_dim": 32}
+        (tmp_path / name / "r" / "config.yaml").write_text(yaml.safe_dump(cfg))
+        write_tidy(tmp_path / f"{name}.csv", load_sources([tmp_path / name]))
+    header = {name: (tmp_path / f"{name}.csv").read_text().splitlines()[0].split(",") for name in ("ablation", "default")}
+    assert "avgm.credit" in header["ablation"] and "avgm.z_dim" not in header["ablation"]
+    assert not any(k.startswith("avgm.") for k in header["default"])
+    assert [r.key("avgm.credit") for r in read_tidy(tmp_path / "ablation.csv")] == ["none"]
 
 
 def test_last_k_is_the_mean_of_the_last_k_evaluations(tmp_path):

@@ -1,4 +1,4 @@
-"""The cost of issue #27's study before launching it: per cell family and algorithm, a short timed
+"""The cost of issue #27's study (and issue #28's scale cells, ``--families scale``) before launching it: per cell family and algorithm, a short timed
 training extrapolated to core-minutes per run at the cell's full budget, and the total.
 
     OMP_NUM_THREADS=1 nice python tools/cost_table.py --out results/landscape/cost_table.md [--algos ...]
@@ -91,6 +91,16 @@ FAMILIES: dict[str, list[Cell]] = {
         *(Cell("4: grid", name, f"grid_{name}_330k_gamma09_upc24", [], short_steps=1600,
                stands_for="the paper's settings (Table 2; the preset)", cells=1)
           for name in ("pursuit", "triplelift", "tiger")),
+    ],
+    # issue 28's scale study: grid lift (3, 8, 12 agents) and pursuit (4, 8, 12) with the map grown to keep
+    # the interior cells per agent of the paper's map (grid lift 16 / 3, pursuit 25 / 4), one target per agent
+    "scale": [
+        *(Cell("scale: grid lift", f"grid lift {n} agents", "grid_lift_330k_gamma09_upc24",
+               [f"env.n_agents={n}", f"env.n_cargo={n}", f"env.map_size={m}"], algos=("avgm", "qmix", "qtran"),
+               short_steps=1600, stands_for="P = 0.3", cells=1) for n, m in ((8, 9), (12, 10))),
+        *(Cell("scale: pursuit", f"pursuit {n} agents", "grid_pursuit_330k_gamma09_upc24",
+               [f"env.n_agents={n}", f"env.n_prey={n}", f"env.map_size={m}"], algos=("avgm", "qmix", "ow_qmix"),
+               short_steps=1600, stands_for="P = 0.3", cells=1) for n, m in ((8, 9), (12, 11))),
     ],
 }
 
@@ -337,7 +347,7 @@ def main(argv: list[str] | None = None) -> int:
     dirty = " (uncommitted changes)" if git("status", "--porcelain", "--untracked-files=no") else ""
     command = "OMP_NUM_THREADS=1 nice python tools/cost_table.py " + shlex.join(argv if argv is not None else sys.argv[1:])
     text = [
-        "# Issue #27: the cost of the study's cells (core-minutes per run at the cell's budget)",
+        f"# The cost of the cells of {', '.join(families)} (core-minutes per run at the cell's budget)",
         "",
         f"Command: `{command}`; {started}; commit {commit}{dirty}; machine: {platform.machine()} "
         f"{os.cpu_count()}-core VM, shared with other workers (load average at the start "

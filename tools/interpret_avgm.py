@@ -169,18 +169,41 @@ def over_training(run_dir: str, csv_path: str) -> None:
     print(f"wrote {csv_path}")
 
 
+def read_over_training(path: str) -> dict[str, dict[int, list[float]]]:
+    """measure -> env steps -> the agents' values, from a tidy table of ``over_training``."""
+    import csv
+
+    data: dict[str, dict[int, list[float]]] = {}
+    with open(path, newline="") as f:
+        for row in csv.DictReader(f):
+            data.setdefault(row["measure"], {}).setdefault(int(row["env_steps"]), []).append(float(row["value"]))
+    return data
+
+
+def summary_table(csv_path: str, title: str) -> list[str]:
+    """Markdown: per snapshot, the agents' mean of each group distance over the spread within "neither"
+    (above 1: the group's codes stand apart from the noise among neither-lifts codes) and of
+    phi(lift) - phi(stay) given both others lift, one lifts, both stay."""
+    data = read_over_training(csv_path)
+    lines = [f"### {title}", "", "| env steps | both vs neither / spread | one vs neither / spread | both vs one / spread "
+             "| phi(lift) - phi(stay): both lift | one lifts | both stay |", "|---:|---:|---:|---:|---:|---:|---:|"]
+    for step in sorted(data["d_within_neither"]):
+        spread = np.array(data["d_within_neither"][step])
+        ratio = [np.mean(np.array(data[m][step]) / spread) for m in ("d_both_vs_neither", "d_one_vs_neither", "d_both_vs_one")]
+        gap = [np.mean(np.array(data[f"phi_lift_given_{c}"][step]) - np.array(data[f"phi_stay_given_{c}"][step]))
+               for c in CONDITIONS]
+        lines.append(f"| {step} | " + " | ".join(f"{v:.2f}" for v in ratio) + " | "
+                     + " | ".join(f"{v:+.3f}" for v in gap) + " |")
+    return lines + [""]
+
+
 def draw_over_training(csv_paths: list[str], titles: list[str], png: str) -> None:
     """One column per run: top, the encoder's output by group (code distances); bottom,
     phi(lift) - phi(stay) given both others lift, one lifts, both stay; the mean over the agents, the
     agents' range shaded."""
-    import csv
-
     fig, axes = plt.subplots(2, len(csv_paths), figsize=(6.5 * len(csv_paths), 8), squeeze=False)
     for col, (path, title) in enumerate(zip(csv_paths, titles)):
-        data: dict[str, dict[int, list[float]]] = {}
-        with open(path, newline="") as f:
-            for row in csv.DictReader(f):
-                data.setdefault(row["measure"], {}).setdefault(int(row["env_steps"]), []).append(float(row["value"]))
+        data = read_over_training(path)
 
         def band(ax, values: dict[int, list[float]], label, **kw):
             xs = sorted(values)
@@ -221,9 +244,16 @@ def main() -> None:
     ap.add_argument("--draw", metavar="CSV", nargs="+", default=None,
                     help="draw the over-training figure (--png) from these tidy tables, one column each")
     ap.add_argument("--titles", nargs="+", default=None, help="one title per --draw table")
+    ap.add_argument("--table", default=None, help="with --draw: also a Markdown summary per snapshot here")
     args = ap.parse_args()
     if args.draw:
-        draw_over_training(args.draw, args.titles or args.draw, args.png)
+        titles = args.titles or args.draw
+        if args.png:
+            draw_over_training(args.draw, titles, args.png)
+        if args.table:
+            lines = [line for path, title in zip(args.draw, titles) for line in summary_table(path, title)]
+            Path(args.table).write_text("\n".join(lines))
+            print(f"wrote {args.table}")
         return
     if args.over_training:
         over_training(args.run_dir, args.over_training)
@@ -234,14 +264,15 @@ def main() -> None:
     torch.manual_seed(trained.cfg.seed)
     initial = type(trained)(env.info, copy.deepcopy(trained.cfg))
     results = {"initial (untrained)": analyse(env, initial), "trained": analyse(env, trained)}
-    lines = [f"Interpretability state of {args.run_dir}: agents at {AGENTS} around the cargo at {CARGO}.", ""]
+    where = f"agents at {AGENTS} around the cargo at {CARGO}" if hasattr(env, "place") else "every arm on its handle"
+    lines = [f"Interpretability state of {args.run_dir}: {where}.", ""]
     for stage, r in results.items():
         lines += [f"## {stage}", "", f"greedy actions {r['greedy']}, lazy actions a_l {r['lazy']}, z* {r['z_star']}", "",
                   "| agent | others | z | phi(lift) | phi(stay) |", "|---|---|---|---|---|"]
         for (i, cond), v in r["phi"].items():
             lines.append(f"| {i} | {cond} | {v['z']} | {v['lift']:+.3f} | {v['stay']:+.3f} |")
         cats = [len(np.unique(r["zmap"][i])) for i in range(3)]
-        lines += ["", f"distinct categories over the 81 joint actions of the other two, per agent: {cats}", ""]
+        lines += ["", f"distinct categories over the {r['zmap'][0].size} joint actions of the other two, per agent: {cats}", ""]
     text = "\n".join(lines)
     print(text)
     if args.md:
