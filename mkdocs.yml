@@ -69,6 +69,7 @@ nav:
   - Results:
       - Summary: results/index.md
       - 'The paper''s claims, one by one': results/claims.md
+      - 'The paper''s analyses: credit, interpretability, scale (2026-12-23)': results/2026-12-23-analysis.md
       - 'The grid beside the physics (2026-12-23)': results/2026-12-23-grid-map.md
       - 'Co-lift map: penalty and team size (2026-12-18)': results/2026-12-18-colift-map.md
       - 'Eq. 5 measured (2026-12-18)': results/2026-12-18-eq5-measured.md
