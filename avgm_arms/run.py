@@ -183,15 +183,19 @@ def atomic_save(obj: Any, path: Path) -> None:
     _replace_atomically(Path(path), lambda tmp: torch.save(obj, tmp))
 
 
+def _torch_load(path: Path, what: str, hint: str = "") -> Any:
+    """torch.load on the CPU; a torn, empty or foreign file (pickle, zip and torch errors alike) is one line."""
+    try:
+        return torch.load(path, weights_only=False, map_location="cpu")
+    except Exception as exc:
+        raise ConfigError(f"{path} is not a readable {what} ({type(exc).__name__}){hint}") from None
+
+
 def read_checkpoint(path: Path) -> dict[str, Any]:
     """A checkpoint written by :meth:`RunDir.save_checkpoint`; anything else is a one-line error."""
     if not path.is_file():
         raise ConfigError(f"no checkpoint in {path.parent} (expected {path.name})")
-    try:
-        state = torch.load(path, weights_only=False, map_location="cpu")
-    except Exception as exc:  # a torn, empty or foreign file: pickle, zip and torch errors alike
-        raise ConfigError(f"{path} is not a readable checkpoint ({type(exc).__name__}); "
-                          "it may be damaged: delete it to restart the run") from None
+    state = _torch_load(path, "checkpoint", "; it may be damaged: delete it to restart the run")
     learner = state.get("learner") if isinstance(state, dict) else None
     if (not isinstance(state, dict) or not CHECKPOINT_KEYS <= state.keys() or state.get("format", CHECKPOINT_FORMAT)
             != CHECKPOINT_FORMAT or not isinstance(learner, dict) or "nets" not in learner):
@@ -359,7 +363,7 @@ class RunDir:
         for name in ("metrics.csv", "summary.json"):
             (self.path / name).unlink(missing_ok=True)
         shutil.rmtree(self.path / "tb", ignore_errors=True)
-        shutil.rmtree(self.path / "snapshots", ignore_errors=True)
+        shutil.rmtree(self.snapshot_dir, ignore_errors=True)
 
     def is_ours(self) -> bool:
         """Written by ``avgm-arms train``: its config.yaml carries the provenance train writes."""
@@ -474,8 +478,8 @@ class RunDir:
 
     def snapshots(self) -> list[tuple[int, Path]]:
         """(env steps, file) of every kept snapshot, in training order."""
-        found = sorted(self.snapshot_dir.glob("learner_*.pt")) if self.snapshot_dir.is_dir() else []
-        return [(int(p.stem.split("_")[1]), p) for p in found if p.stem.split("_")[1].isdigit()]
+        steps = ((p.stem.removeprefix("learner_"), p) for p in self.snapshot_dir.glob("learner_*.pt"))
+        return sorted((int(step), p) for step, p in steps if step.isdigit())
 
 
 def check_resume_compatible(saved: RunConfig, new: RunConfig) -> None:
@@ -529,10 +533,7 @@ def config_changes(saved: RunConfig, new: RunConfig) -> list[str]:
 
 def read_snapshot(path: Path) -> dict[str, Any]:
     """A learner snapshot written by :meth:`RunDir.save_snapshot`; anything else is a one-line error."""
-    try:
-        state = torch.load(path, weights_only=False, map_location="cpu")
-    except Exception as exc:  # a torn, empty or foreign file
-        raise ConfigError(f"{path} is not a readable snapshot ({type(exc).__name__})") from None
+    state = _torch_load(path, "snapshot")
     if not isinstance(state, dict) or state.get("format") != SNAPSHOT_FORMAT or "learner" not in state:
         raise ConfigError(f"{path} is not an avgm-arms learner snapshot of this version")
     return state

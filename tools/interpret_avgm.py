@@ -152,20 +152,19 @@ def measures(r) -> list[tuple[int, str, float]]:
 
 def over_training(run_dir: str, csv_path: str) -> None:
     """Analyse every snapshot of the run (``train.snapshots``) and write the tidy table."""
-    from avgm_arms.run import RunDir
+    from avgm_arms.run import RunDir, atomic_write_text, read_snapshot
 
-    steps = [s for s, _ in RunDir(Path(run_dir)).snapshots()]
-    if not steps:
+    kept = RunDir(Path(run_dir)).snapshots()
+    if not kept:
         raise SystemExit(f"{run_dir}: no snapshots (train with train.snapshots=10)")
+    env, learner = load_run(run_dir, snapshot=kept[0][0])  # the env and networks once, then each state
     out = ["env_steps,agent,measure,value"]
-    for step in steps:
-        env, learner = load_run(run_dir, snapshot=step)
+    for step, path in kept:
+        learner.load_state_dict(read_snapshot(path)["learner"])
         out += [f"{step},{i},{m},{v:.6g}" for i, m, v in measures(analyse(env, learner))]
         print(f"snapshot {step}: analysed")
     Path(csv_path).parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(csv_path).with_suffix(".tmp")
-    tmp.write_text("\n".join(out) + "\n")
-    tmp.replace(csv_path)
+    atomic_write_text("\n".join(out) + "\n", Path(csv_path))
     print(f"wrote {csv_path}")
 
 
