@@ -3,14 +3,18 @@
 argparse (standard library) parses; every subcommand is a function ``(args) -> int``. The project's
 own errors print one line: :class:`ConfigError` (a bad config, argument, path or file) exits with
 status 2, :class:`RunError` and :class:`PhysicsError` (a run that cannot go on) with 1, an
-interruption (Ctrl-C or SIGTERM alike) with 130. Anything else is a bug and keeps its traceback.
+interruption (Ctrl-C or SIGTERM alike) with 130, a reader that closed stdout early (``| head``) quietly
+with 141, as a command killed by SIGPIPE. Anything else is a bug and keeps its traceback.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
+import os
+import select
 import signal
 import sys
 import textwrap
@@ -340,6 +344,22 @@ def _interrupt(signum, frame):
     raise KeyboardInterrupt  # SIGTERM (a scheduler, `kill`) stops a command the way Ctrl-C does
 
 
+def _stdout_closed() -> bool:
+    """Whether stdout's reader has gone (``avgm-arms compare ... | head``): a pipe whose read end is
+    closed polls as an error. If so, stdout is pointed at /dev/null so that the interpreter's own flush
+    at exit does not raise again."""
+    try:
+        poll = select.poll()
+        poll.register(sys.stdout.fileno(), select.POLLOUT)
+        gone = any(ev & (select.POLLERR | select.POLLHUP) for _, ev in poll.poll(0))
+    except (AttributeError, OSError, ValueError):  # no poll (Windows) or no real stdout: assume it
+        gone = True
+    if gone:
+        with contextlib.suppress(OSError, ValueError):
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+    return gone
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args, extra = parser.parse_known_args(argv)
@@ -364,6 +384,10 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"avgm-arms {args.command}: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        if not _stdout_closed():
+            raise  # a pipe of the program's own (a worker, a socket): a bug or a crash elsewhere
+        return 141
     finally:
         signal.signal(signal.SIGTERM, previous)
 

@@ -120,3 +120,13 @@ def test_train_an_env_only_preset_asks_for_algo():
     assert out.stderr.strip().splitlines() == [
         "avgm-arms train: error: algo: missing (an env-only config?); add algo=NAME, one of: "
         + ", ".join(ALGOS)]
+
+
+def test_a_reader_that_closes_stdout_early_ends_the_command_quietly():
+    # `avgm-arms config list | head -0`: the reader is gone before the first write
+    proc = subprocess.Popen([sys.executable, "-m", "avgm_arms.cli", "config", "list"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, cwd=ROOT)
+    proc.stdout.close()
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=60) == 141, err
+    assert "Traceback" not in err and "BrokenPipeError" not in err, err
