@@ -75,3 +75,32 @@ def test_over_training_end_to_end(tmp_path):
     assert first != last  # the updates moved the networks
     subprocess.run(tool + ["--draw", str(table), "--png", str(png)], check=True, capture_output=True, cwd=ROOT)
     assert png.stat().st_size > 10_000
+
+
+def _tidy(path, steps, scale):
+    """A tidy table over ``steps`` whose every value is scale x (snapshot index + 1) x (agent + 1),
+    but phi(stay | ...), 0."""
+    lines = ["env_steps,agent,measure,value"]
+    for k, step in enumerate(steps):
+        lines += [f"{step},{i},{m},{0 if m.startswith('phi_stay') else scale * (k + 1) * (i + 1)}" for i in range(3)
+                  for m in interpret.PHI_MEASURES + interpret.CODE_MEASURES]
+    path.write_text("\n".join(lines) + "\n")
+    return str(path)
+
+
+def test_seeds_share_a_column_by_snapshot_index(tmp_path):
+    # two seeds whose snapshots fall a few env steps apart, one with every value doubled
+    a = _tidy(tmp_path / "a.csv", [0, 1609, 3224], 1.0)
+    b = _tidy(tmp_path / "b.csv", [0, 1612, 3220], 2.0)
+    steps, data = interpret.read_seeds([a, b])
+    assert steps == [0, 1610.5, 3222]
+    assert data["d_both_vs_neither"].shape == (3, 2, 3)  # snapshots, runs, agents
+    assert data["d_both_vs_neither"][1].tolist() == [[2, 4, 6], [4, 8, 12]]
+    lines = interpret.summary_table([a, b], "t")
+    assert lines[0] == "### t (2 runs: mean [lowest, highest run])"
+    # every distance over the spread is 1; the gap phi(lift) - phi(stay) at the second snapshot is the
+    # agents' mean of 2 x (agent + 1), 4, in run a and twice that in run b: 6 [4, 8]
+    assert lines[5] == "| 1610 | " + " | ".join(["1.00 [1.00, 1.00]"] * 3) + " | " + " | ".join(["+6.000 [+4.000, +8.000]"] * 3) + " |"
+    short = _tidy(tmp_path / "c.csv", [0, 1600], 1.0)
+    with pytest.raises(SystemExit, match="as many snapshots"):
+        interpret.read_seeds([a, short])

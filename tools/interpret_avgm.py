@@ -20,6 +20,7 @@ the figure from one or more such tables (the Makefile's ``figures`` line):
 
     .venv/bin/python tools/interpret_avgm.py RUN_DIR --over-training results/analysis/interpret_grid.csv
     .venv/bin/python tools/interpret_avgm.py --draw A.csv B.csv --titles "grid lift" "co-lift" --png FIG.png
+    .venv/bin/python tools/interpret_avgm.py --draw A0.csv,A1.csv,A2.csv ... (one column over three seeds)
 """
 
 from __future__ import annotations
@@ -179,36 +180,61 @@ def read_over_training(path: str) -> dict[str, dict[int, list[float]]]:
     return data
 
 
-def summary_table(csv_path: str, title: str) -> list[str]:
+def read_seeds(paths: list[str]) -> tuple[list[float], dict[str, np.ndarray]]:
+    """Several runs' (seeds') tidy tables, aligned by snapshot: the k-th snapshot of every run is the
+    same fraction of its training (co-lift's rounds end on episode boundaries, so the exact env steps
+    differ by a few between seeds). Returns the mean env steps of each snapshot and measure ->
+    (snapshots, runs, agents)."""
+    runs = [read_over_training(p) for p in paths]
+    counts = {p: len(r["d_within_neither"]) for p, r in zip(paths, runs)}
+    if len(set(counts.values())) != 1:
+        raise SystemExit("--draw: the runs of one column need as many snapshots each; got "
+                         + ", ".join(f"{p}: {c}" for p, c in counts.items()))
+    steps = [sorted(r["d_within_neither"]) for r in runs]
+    data = {m: np.array([[r[m][st[k]] for r, st in zip(runs, steps)] for k in range(len(steps[0]))])
+            for m in runs[0]}
+    return list(np.mean(steps, 0)), data
+
+
+def gaps(data: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """phi(lift) - phi(stay) given each condition, (snapshots, runs, agents)."""
+    return {c: data[f"phi_lift_given_{c}"] - data[f"phi_stay_given_{c}"] for c in CONDITIONS}
+
+
+def summary_table(csv_paths: list[str], title: str) -> list[str]:
     """Markdown: per snapshot, the agents' mean of each group distance over the spread within "neither"
     (above 1: the group's codes stand apart from the noise among neither-lifts codes) and of
-    phi(lift) - phi(stay) given both others lift, one lifts, both stay."""
-    data = read_over_training(csv_path)
-    lines = [f"### {title}", "", "| env steps | both vs neither / spread | one vs neither / spread | both vs one / spread "
+    phi(lift) - phi(stay) given both others lift, one lifts, both stay; with several runs (seeds), the
+    mean over them and, in brackets, the lowest and highest run."""
+    steps, data = read_seeds(csv_paths)
+    spread = data["d_within_neither"]
+    cols = [(data[m] / spread).mean(-1) for m in ("d_both_vs_neither", "d_one_vs_neither", "d_both_vs_one")]
+    cols += [g.mean(-1) for g in gaps(data).values()]  # (snapshots, runs) each
+
+    def cell(v: np.ndarray, fmt: str) -> str:
+        return format(v.mean(), fmt) + (f" [{format(v.min(), fmt)}, {format(v.max(), fmt)}]" if v.size > 1 else "")
+
+    runs = f" ({len(csv_paths)} runs: mean [lowest, highest run])" if len(csv_paths) > 1 else ""
+    lines = [f"### {title}{runs}", "", "| env steps | both vs neither / spread | one vs neither / spread | both vs one / spread "
              "| phi(lift) - phi(stay): both lift | one lifts | both stay |", "|---:|---:|---:|---:|---:|---:|---:|"]
-    for step in sorted(data["d_within_neither"]):
-        spread = np.array(data["d_within_neither"][step])
-        ratio = [np.mean(np.array(data[m][step]) / spread) for m in ("d_both_vs_neither", "d_one_vs_neither", "d_both_vs_one")]
-        gap = [np.mean(np.array(data[f"phi_lift_given_{c}"][step]) - np.array(data[f"phi_stay_given_{c}"][step]))
-               for c in CONDITIONS]
-        lines.append(f"| {step} | " + " | ".join(f"{v:.2f}" for v in ratio) + " | "
-                     + " | ".join(f"{v:+.3f}" for v in gap) + " |")
+    for k, step in enumerate(steps):
+        lines.append(f"| {round(step)} | " + " | ".join(cell(c[k], ".2f") for c in cols[:3]) + " | "
+                     + " | ".join(cell(c[k], "+.3f") for c in cols[3:]) + " |")
     return lines + [""]
 
 
-def draw_over_training(csv_paths: list[str], titles: list[str], png: str) -> None:
-    """One column per run: top, the encoder's output by group (code distances); bottom,
-    phi(lift) - phi(stay) given both others lift, one lifts, both stay; the mean over the agents, the
-    agents' range shaded."""
-    fig, axes = plt.subplots(2, len(csv_paths), figsize=(6.5 * len(csv_paths), 8), squeeze=False)
-    for col, (path, title) in enumerate(zip(csv_paths, titles)):
-        data = read_over_training(path)
+def draw_over_training(columns: list[list[str]], titles: list[str], png: str) -> None:
+    """One column per task, each from one or more runs (seeds): top, the encoder's output by group (code
+    distances); bottom, phi(lift) - phi(stay) given both others lift, one lifts, both stay; the mean
+    over the runs' agents, the range over every run and agent shaded."""
+    fig, axes = plt.subplots(2, len(columns), figsize=(6.5 * len(columns), 8), squeeze=False)
+    for col, (paths, title) in enumerate(zip(columns, titles)):
+        steps, data = read_seeds(paths)
 
-        def band(ax, values: dict[int, list[float]], label, **kw):
-            xs = sorted(values)
-            v = np.array([values[x] for x in xs])
-            line, = ax.plot(xs, v.mean(1), marker="o", ms=3, label=label, **kw)
-            ax.fill_between(xs, v.min(1), v.max(1), color=line.get_color(), alpha=0.15)
+        def band(ax, v: np.ndarray, label, **kw):
+            v = v.reshape(len(steps), -1)
+            line, = ax.plot(steps, v.mean(1), marker="o", ms=3, label=label, **kw)
+            ax.fill_between(steps, v.min(1), v.max(1), color=line.get_color(), alpha=0.15)
 
         ax = axes[0, col]
         for m, label in (("d_both_vs_neither", "both lift vs neither lifts"),
@@ -216,13 +242,12 @@ def draw_over_training(csv_paths: list[str], titles: list[str], png: str) -> Non
                          ("d_both_vs_one", "both lift vs one lifts"),
                          ("d_within_neither", "within neither lifts (spread)")):
             band(ax, data[m], label, ls=":" if m == "d_within_neither" else "-")
-        ax.set_title(f"{title}\nencoder output for the two others' joint actions", fontsize=9)
+        seeds = f", {len(paths)} seeds" if len(paths) > 1 else ""
+        ax.set_title(f"{title}{seeds}\nencoder output for the two others' joint actions", fontsize=9)
         ax.set_ylabel("mean distance between codes")
         ax.legend(fontsize=7)
         ax = axes[1, col]
-        for cond in CONDITIONS:
-            diff = {s: [l - st for l, st in zip(data[f"phi_lift_given_{cond}"][s], data[f"phi_stay_given_{cond}"][s])]
-                    for s in data[f"phi_lift_given_{cond}"]}
+        for cond, diff in gaps(data).items():
             band(ax, diff, f"phi(lift) - phi(stay) | {CONDITION_LABEL[cond]}")
         ax.axhline(0, color="k", lw=0.5)
         ax.set_xlabel("env steps")
@@ -240,17 +265,18 @@ def main() -> None:
     ap.add_argument("--md", default=None)
     ap.add_argument("--over-training", metavar="CSV", default=None,
                     help="analyse every snapshot of RUN_DIR (train.snapshots) into this tidy table")
-    ap.add_argument("--draw", metavar="CSV", nargs="+", default=None,
-                    help="draw the over-training figure (--png) from these tidy tables, one column each")
+    ap.add_argument("--draw", metavar="CSV[,CSV...]", nargs="+", default=None,
+                    help="draw the over-training figure (--png) from these tidy tables, one column each; "
+                    "comma-separated tables (one run per seed) share a column")
     ap.add_argument("--titles", nargs="+", default=None, help="one title per --draw table")
     ap.add_argument("--table", default=None, help="with --draw: also a Markdown summary per snapshot here")
     args = ap.parse_args()
     if args.draw:
-        titles = args.titles or args.draw
+        titles, columns = args.titles or args.draw, [c.split(",") for c in args.draw]
         if args.png:
-            draw_over_training(args.draw, titles, args.png)
+            draw_over_training(columns, titles, args.png)
         if args.table:
-            lines = [line for path, title in zip(args.draw, titles) for line in summary_table(path, title)]
+            lines = [line for paths, title in zip(columns, titles) for line in summary_table(paths, title)]
             Path(args.table).write_text("\n".join(lines))
             print(f"wrote {args.table}")
         return
