@@ -55,8 +55,9 @@ GRID_MAP := $(foreach s,$(GRID_SWEEPS),results/landscape/$(s)/runs.csv) results/
 GRID_330K := --where folder=runs,runs_330k_gamma09_upc24,grid_lift --where env_steps=330000
 # issue 28's analyses: the credit ablations (their sweeps beside the greedy runs of the same schedule: grid
 # lift P = 0.3 in results/grid's runs_330k_gamma09_upc24, co-lift ring (4, 3) in the landscape's AVGM
-# sweeps) and the interpretability runs (train.snapshots=10)
-ANALYSIS_SWEEPS := grid_credit_p03 colift4_credit interpret
+# sweeps; grid lift P = 0 has its own greedy runs) and the interpretability runs (train.snapshots=10)
+ANALYSIS_SWEEPS := grid_credit_p03 grid_credit_p0 colift4_credit interpret
+CREDIT_GRID_P0 := results/analysis/grid_credit_p0/runs.csv --where algo=avgm
 CREDIT_GRID := results/analysis/grid_credit_p03/runs.csv results/analysis/interpret/runs.csv results/grid/runs.csv
 CREDIT_GRID_RUNS := --where algo=avgm --where env.task=grid_lift --where env_steps=330000 --where env.penalty=0.3 \
 	--where folder=runs,grid_lift_p03,runs_330k_gamma09_upc24
@@ -82,6 +83,8 @@ results-tables: $(VENV)/.installed
 	$(BIN)/avgm-arms compare results/landscape/ring3_p1_32k/runs.csv --by algo $(MAP_METRICS) --table results/landscape/ring3_p1_32k.md > /dev/null
 	$(BIN)/avgm-arms compare $(CREDIT_GRID) $(CREDIT_GRID_RUNS) --by avgm.credit,folder $(MAP_METRICS) --table results/analysis/credit_grid.md > /dev/null
 	$(BIN)/avgm-arms compare $(CREDIT_GRID) $(CREDIT_GRID_RUNS) --by avgm.credit,folder $(MAP_METRICS) --last 10 --table results/analysis/credit_grid_last10.md > /dev/null
+	$(BIN)/avgm-arms compare $(CREDIT_GRID_P0) --by avgm.credit $(MAP_METRICS) --table results/analysis/credit_grid_p0.md > /dev/null
+	$(BIN)/avgm-arms compare $(CREDIT_GRID_P0) --by avgm.credit $(MAP_METRICS) --last 10 --table results/analysis/credit_grid_p0_last10.md > /dev/null
 	$(BIN)/avgm-arms compare $(CREDIT_COLIFT) --where algo=avgm --by avgm.credit,folder $(MAP_METRICS) --table results/analysis/credit_colift4.md > /dev/null
 	$(BIN)/python tools/interpret_avgm.py --draw $(INTERPRET) --table results/analysis/interpret/over_training.md > /dev/null
 
@@ -112,4 +115,5 @@ figures: $(VENV)/.installed
 	$(C) results/landscape/grid_map.csv --by algo --rows env.task,env.penalty --metric eval_return_per_agent --title "Grid tasks, 330k (gamma 0.9, 3 updates per episode)" --final-png docs/figures/grid_map_final.png
 	$(BIN)/python tools/interpret_avgm.py --draw results/analysis/interpret/grid_lift_p03.csv results/analysis/interpret/colift_3arms.csv --titles "grid lift, P = 0.3, AVGM seed 0 (330k)" "co-lift ring (3, 2), P = 0.3, AVGM seed 0 (16k)" --png docs/figures/interpret_over_training.png
 	$(C) results/analysis/grid_credit_p03/runs.csv results/analysis/interpret/runs.csv $(G) --where algo=avgm --where env.task=grid_lift --where env_steps=330000 --where env.penalty=0.3 --where folder=runs,grid_lift_p03,runs_330k_gamma09_upc24 --finished --by avgm.credit --metric eval_return_per_agent,eval_success_rate,eval_lone_lift_rate --title "Grid lift P = 0.3, AVGM's credit (blank: greedy, the paper's), 330k" --png docs/figures/credit_ablation_grid_p03.png
+	$(C) results/analysis/grid_credit_p0/runs.csv --where algo=avgm --finished --by avgm.credit --metric eval_return_per_agent,eval_success_rate,eval_lone_lift_rate --title "Grid lift P = 0, AVGM's credit (greedy: the paper's), 330k (grid_lift_fast_p0)" --png docs/figures/credit_ablation_grid_p0.png
 	$(C) results/analysis/colift4_credit/runs.csv results/landscape/ring4_p03_avgm_v3/runs.csv results/landscape/ring4_p03_avgm/runs.csv --where algo=avgm --finished --by avgm.credit --metric eval_success_rate,eval_return_per_agent --title "Co-lift ring (4, 3), P = 0.3, AVGM's credit (blank: greedy, the paper's), 48k" --png docs/figures/credit_ablation_colift4.png
