@@ -61,8 +61,9 @@ CREDIT_GRID_P0 := results/analysis/grid_credit_p0/runs.csv --where algo=avgm
 CREDIT_GRID := results/analysis/grid_credit_p03/runs.csv results/analysis/interpret/runs.csv results/grid/runs.csv
 CREDIT_GRID_RUNS := --where algo=avgm --where env.task=grid_lift --where env_steps=330000 --where env.penalty=0.3 \
 	--where folder=runs,grid_lift_p03,runs_330k_gamma09_upc24
-INTERPRET := results/analysis/interpret/grid_lift_p03.csv results/analysis/interpret/colift_3arms.csv \
-	--titles "grid lift, P = 0.3, AVGM seed 0 (330k)" "co-lift ring (3, 2), P = 0.3, AVGM seed 0 (16k)"
+INTERPRET := results/analysis/interpret/grid_lift_p03.csv \
+	results/analysis/interpret/colift_3arms.csv,results/analysis/interpret/colift_3arms_s1.csv,results/analysis/interpret/colift_3arms_s2.csv \
+	--titles "grid lift, P = 0.3, AVGM seed 0 (330k)" "co-lift ring (3, 2), P = 0.3, AVGM (16k)"
 CREDIT_COLIFT := results/analysis/colift4_credit/runs.csv results/landscape/ring4_p03_avgm_v3/runs.csv results/landscape/ring4_p03_avgm/runs.csv
 # The tidy table of each study (results/STUDY/runs.csv, in git), from its raw run folders, which are not
 # in git: a study without any on this disk keeps its table, and a rebuilt table keeps the runs whose
@@ -113,7 +114,7 @@ figures: $(VENV)/.installed
 	$(C) results/landscape/colift_map.csv --where env.n_arms=2 --by algo --rows env.penalty --metric eval_success_rate --title "Co-lift 2 arms, 16k" --final-png docs/figures/colift_2arms_penalty_final.png
 	$(C) results/landscape/colift_map.csv results/landscape/grid_map.csv --where env_steps=16000,330000 --where env.penalty=0.3,1 --where env.task=colift,grid_lift --where env.n_arms=3, --by algo --rows env.task,env.penalty --metric eval_return_per_agent --title "3 agents, any 2 lift, P = 0.3 and 1: co-lift ring (16k), grid lift (330k, gamma 0.9, 3 updates per episode)" --final-png docs/figures/grid_vs_colift_3agents.png
 	$(C) results/landscape/grid_map.csv --by algo --rows env.task,env.penalty --metric eval_return_per_agent --title "Grid tasks, 330k (gamma 0.9, 3 updates per episode)" --final-png docs/figures/grid_map_final.png
-	$(BIN)/python tools/interpret_avgm.py --draw results/analysis/interpret/grid_lift_p03.csv results/analysis/interpret/colift_3arms.csv --titles "grid lift, P = 0.3, AVGM seed 0 (330k)" "co-lift ring (3, 2), P = 0.3, AVGM seed 0 (16k)" --png docs/figures/interpret_over_training.png
+	$(BIN)/python tools/interpret_avgm.py --draw results/analysis/interpret/grid_lift_p03.csv results/analysis/interpret/colift_3arms.csv,results/analysis/interpret/colift_3arms_s1.csv,results/analysis/interpret/colift_3arms_s2.csv --titles "grid lift, P = 0.3, AVGM seed 0 (330k)" "co-lift ring (3, 2), P = 0.3, AVGM (16k)" --png docs/figures/interpret_over_training.png
 	$(C) results/analysis/grid_credit_p03/runs.csv results/analysis/interpret/runs.csv $(G) --where algo=avgm --where env.task=grid_lift --where env_steps=330000 --where env.penalty=0.3 --where folder=runs,grid_lift_p03,runs_330k_gamma09_upc24 --finished --by avgm.credit --metric eval_return_per_agent,eval_success_rate,eval_lone_lift_rate --title "Grid lift P = 0.3, AVGM's credit (blank: greedy, the paper's), 330k" --png docs/figures/credit_ablation_grid_p03.png
 	$(C) results/analysis/grid_credit_p0/runs.csv --where algo=avgm --finished --by avgm.credit --metric eval_return_per_agent,eval_success_rate,eval_lone_lift_rate --title "Grid lift P = 0, AVGM's credit (greedy: the paper's), 330k (grid_lift_fast_p0)" --png docs/figures/credit_ablation_grid_p0.png
 	$(C) results/analysis/colift4_credit/runs.csv results/landscape/ring4_p03_avgm_v3/runs.csv results/landscape/ring4_p03_avgm/runs.csv --where algo=avgm --finished --by avgm.credit --metric eval_success_rate,eval_return_per_agent --title "Co-lift ring (4, 3), P = 0.3, AVGM's credit (blank: greedy, the paper's), 48k" --png docs/figures/credit_ablation_colift4.png

@@ -49,7 +49,8 @@ def test_every_docs_figure_is_rebuilt_from_the_tidy_tables_in_git(tmp_path, caps
     for argv in figure_commands():
         for i, arg in enumerate(argv):
             if arg.startswith("results/") and argv[i - 1] != "--out":
-                assert arg in tracked, f"{arg}: a figure's source must be a tidy table in git"
+                for part in arg.split(","):  # a tool's column may join several tables
+                    assert part in tracked, f"{part}: a figure's source must be a tidy table in git"
             if arg.startswith("docs/figures/"):
                 built[arg.removeprefix("docs/figures/")] = argv[i] = str(tmp_path / Path(arg).name)
             if argv[i - 1] == "--out":  # a tool's own tables go to the test's folder
