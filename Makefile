@@ -56,15 +56,22 @@ GRID_330K := --where folder=runs,runs_330k_gamma09_upc24,grid_lift --where env_s
 # issue 28's analyses: the credit ablations (their sweeps beside the greedy runs of the same schedule: grid
 # lift P = 0.3 in results/grid's runs_330k_gamma09_upc24, co-lift ring (4, 3) in the landscape's AVGM
 # sweeps; grid lift P = 0 has its own greedy runs) and the interpretability runs (train.snapshots=10)
-ANALYSIS_SWEEPS := grid_credit_p03 grid_credit_p0 colift4_credit interpret
+ANALYSIS_SWEEPS := grid_credit_p03 grid_credit_p0 colift4_credit interpret scale_lift
 CREDIT_GRID_P0 := results/analysis/grid_credit_p0/runs.csv --where algo=avgm
 CREDIT_GRID := results/analysis/grid_credit_p03/runs.csv results/analysis/interpret/runs.csv results/grid/runs.csv
 CREDIT_GRID_RUNS := --where algo=avgm --where env.task=grid_lift --where env_steps=330000 --where env.penalty=0.3 \
 	--where folder=runs,grid_lift_p03,runs_330k_gamma09_upc24
-INTERPRET := results/analysis/interpret/grid_lift_p03.csv \
+INTERPRET := results/analysis/interpret/grid_lift_p03.csv,results/analysis/interpret/grid_lift_p03_s1.csv \
 	results/analysis/interpret/colift_3arms.csv,results/analysis/interpret/colift_3arms_s1.csv,results/analysis/interpret/colift_3arms_s2.csv \
-	--titles "grid lift, P = 0.3, AVGM seed 0 (330k)" "co-lift ring (3, 2), P = 0.3, AVGM (16k)"
+	--titles "grid lift, P = 0.3, AVGM (330k)" "co-lift ring (3, 2), P = 0.3, AVGM (16k)"
 CREDIT_COLIFT := results/analysis/colift4_credit/runs.csv results/landscape/ring4_p03_avgm_v3/runs.csv results/landscape/ring4_p03_avgm/runs.csv
+# scale: grid lift P = 0.3 at the 330k schedule with 8 and 12 agents beside the 3-agent runs of AVGM, QMIX (the
+# grid study, at older code: c88a01a), AVGM at today's code (the interpretability runs) and QTRAN (the comparison
+# set); the grid study's table does not record env.n_agents (blank: 3)
+SCALE_LIFT := results/analysis/scale_lift/runs.csv results/grid/runs.csv results/analysis/interpret/runs.csv \
+	results/paper_baselines/runs.csv \
+	--where algo=avgm,qmix,qtran --where env.task=grid_lift --where env_steps=330000 --where env.penalty=0.3 \
+	--where folder=runs/n8,runs/n12,runs_330k_gamma09_upc24,grid_lift_p03,grid_lift
 # The tidy table of each study (results/STUDY/runs.csv, in git), from its raw run folders, which are not
 # in git: a study without any on this disk keeps its table, and a rebuilt table keeps the runs whose
 # folders are gone (compare.write_tidy).
@@ -88,6 +95,8 @@ results-tables: $(VENV)/.installed
 	$(BIN)/avgm-arms compare $(CREDIT_GRID_P0) --by avgm.credit $(MAP_METRICS) --last 10 --table results/analysis/credit_grid_p0_last10.md > /dev/null
 	$(BIN)/avgm-arms compare $(CREDIT_COLIFT) --where algo=avgm --by avgm.credit,folder $(MAP_METRICS) --table results/analysis/credit_colift4.md > /dev/null
 	$(BIN)/python tools/interpret_avgm.py --draw $(INTERPRET) --table results/analysis/interpret/over_training.md > /dev/null
+	$(BIN)/avgm-arms compare $(SCALE_LIFT) --by env.n_agents,algo,folder $(MAP_METRICS) --table results/analysis/scale_lift.md > /dev/null
+	$(BIN)/avgm-arms compare $(SCALE_LIFT) --by env.n_agents,algo,folder $(MAP_METRICS) --last 10 --table results/analysis/scale_lift_last10.md > /dev/null
 
 # Every results figure of the docs, each one command over the tidy tables in git (tests/test_figures.py
 # runs these lines).
@@ -114,7 +123,8 @@ figures: $(VENV)/.installed
 	$(C) results/landscape/colift_map.csv --where env.n_arms=2 --by algo --rows env.penalty --metric eval_success_rate --title "Co-lift 2 arms, 16k" --final-png docs/figures/colift_2arms_penalty_final.png
 	$(C) results/landscape/colift_map.csv results/landscape/grid_map.csv --where env_steps=16000,330000 --where env.penalty=0.3,1 --where env.task=colift,grid_lift --where env.n_arms=3, --by algo --rows env.task,env.penalty --metric eval_return_per_agent --title "3 agents, any 2 lift, P = 0.3 and 1: co-lift ring (16k), grid lift (330k, gamma 0.9, 3 updates per episode)" --final-png docs/figures/grid_vs_colift_3agents.png
 	$(C) results/landscape/grid_map.csv --by algo --rows env.task,env.penalty --metric eval_return_per_agent --title "Grid tasks, 330k (gamma 0.9, 3 updates per episode)" --final-png docs/figures/grid_map_final.png
-	$(BIN)/python tools/interpret_avgm.py --draw results/analysis/interpret/grid_lift_p03.csv results/analysis/interpret/colift_3arms.csv,results/analysis/interpret/colift_3arms_s1.csv,results/analysis/interpret/colift_3arms_s2.csv --titles "grid lift, P = 0.3, AVGM seed 0 (330k)" "co-lift ring (3, 2), P = 0.3, AVGM (16k)" --png docs/figures/interpret_over_training.png
+	$(BIN)/python tools/interpret_avgm.py --draw results/analysis/interpret/grid_lift_p03.csv,results/analysis/interpret/grid_lift_p03_s1.csv results/analysis/interpret/colift_3arms.csv,results/analysis/interpret/colift_3arms_s1.csv,results/analysis/interpret/colift_3arms_s2.csv --titles "grid lift, P = 0.3, AVGM (330k)" "co-lift ring (3, 2), P = 0.3, AVGM (16k)" --png docs/figures/interpret_over_training.png
 	$(C) results/analysis/grid_credit_p03/runs.csv results/analysis/interpret/runs.csv $(G) --where algo=avgm --where env.task=grid_lift --where env_steps=330000 --where env.penalty=0.3 --where folder=runs,grid_lift_p03,runs_330k_gamma09_upc24 --finished --by avgm.credit --metric eval_return_per_agent,eval_success_rate,eval_lone_lift_rate --title "Grid lift P = 0.3, AVGM's credit (blank: greedy, the paper's), 330k" --png docs/figures/credit_ablation_grid_p03.png
 	$(C) results/analysis/grid_credit_p0/runs.csv --where algo=avgm --finished --by avgm.credit --metric eval_return_per_agent,eval_success_rate,eval_lone_lift_rate --title "Grid lift P = 0, AVGM's credit (greedy: the paper's), 330k (grid_lift_fast_p0)" --png docs/figures/credit_ablation_grid_p0.png
 	$(C) results/analysis/colift4_credit/runs.csv results/landscape/ring4_p03_avgm_v3/runs.csv results/landscape/ring4_p03_avgm/runs.csv --where algo=avgm --finished --by avgm.credit --metric eval_success_rate,eval_return_per_agent --title "Co-lift ring (4, 3), P = 0.3, AVGM's credit (blank: greedy, the paper's), 48k" --png docs/figures/credit_ablation_colift4.png
+	$(C) results/analysis/scale_lift/runs.csv $(G) results/analysis/interpret/runs.csv results/paper_baselines/runs.csv --where algo=avgm,qmix,qtran --where env.task=grid_lift --where env_steps=330000 --where env.penalty=0.3 --where folder=runs/n8,runs/n12,runs_330k_gamma09_upc24,grid_lift_p03,grid_lift --finished --by env.n_agents,folder --rows algo --metric eval_return_per_agent,eval_success_rate --title "Grid lift P = 0.3, 330k, 3 agents (blank: 3) and 8" --png docs/figures/scale_grid_lift.png
