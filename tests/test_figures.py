@@ -18,14 +18,19 @@ SCREENSHOTS = ("recording_",)  # Rerun screenshots (tools/screenshot_rrd.py), no
 
 
 def figure_commands() -> list[list[str]]:
-    """The ``figures`` recipe of the Makefile as argument lists (``$(G)`` expanded): ``compare ...`` for a
-    ``$(C)`` line, ``tools/NAME.py ...`` for a ``$(BIN)/python tools/NAME.py`` line."""
-    text = (ROOT / "Makefile").read_text()
+    """The ``figures`` recipe of the Makefile as argument lists (its ``$(NAME)`` variables expanded, as make
+    would): ``compare ...`` for a ``$(C)`` line, ``tools/NAME.py ...`` for a ``$(BIN)/python tools/NAME.py``
+    line."""
+    text = re.sub(r"\\\n\s*", " ", (ROOT / "Makefile").read_text())  # join continued lines
     recipe = text.split("\nfigures:", 1)[1].split("\n\n", 1)[0].splitlines()[1:]
     variables = dict(re.findall(r"^(\w+) := (.*)$", text, re.M))
+
+    def expand(value: str) -> str:
+        return re.sub(r"\$\((\w+)\)", lambda m: m[0] if m[1] in ("C", "BIN") else expand(variables[m[1]]), value)
+
     commands = []
     for line in recipe:
-        line = line.strip().replace("$(G)", variables["G"])
+        line = expand(line.strip())
         if line.startswith("$(BIN)/python tools/"):
             commands.append(shlex.split(line.removeprefix("$(BIN)/python ")))
             continue
