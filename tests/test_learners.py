@@ -372,3 +372,21 @@ def test_epsilon_greedy_takes_the_argmax_and_explores_with_probability_epsilon()
     assert (learner.epsilon_greedy(q, 0.0, gen) == 2).all()
     assert abs((learner.epsilon_greedy(q, 1.0, gen) == 2).float().mean().item() - 0.25) < 0.05
     assert abs((learner.epsilon_greedy(q, 0.25, gen) == 2).float().mean().item() - (1 - 0.25 * 3 / 4)) < 0.05
+
+
+def test_large_tensors_come_from_the_heap_that_keeps_freed_memory():
+    """Training keeps freed memory in the allocator (``keep_freed_memory``): even a tensor as large as
+    AVGM's 8- and 12-agent search temporaries (128 MB) comes from the heap, whose freed pages the next
+    update reuses, not from a mapping of its own that glibc would unmap on free (and the next update
+    fault in afresh: a fifth of an 8-agent update, a third of a 12-agent one)."""
+    from pathlib import Path
+
+    from avgm_arms.learners.base import keep_freed_memory
+
+    maps = Path("/proc/self/maps")
+    if not keep_freed_memory() or not maps.exists():
+        pytest.skip("the C library has no mallopt (not glibc), or no /proc")
+    big = torch.empty(2**25)
+    heap = [line.split()[0] for line in maps.read_text().splitlines() if line.endswith("[heap]")]
+    start, end = (int(v, 16) for v in heap[0].split("-"))
+    assert start <= big.data_ptr() < end

@@ -35,19 +35,21 @@ def resolve_device(name: str) -> torch.device:
 
 def keep_freed_memory() -> bool:
     """Let this process's C allocator (glibc) keep the memory of freed tensors for the next ones
-    instead of handing it back to the system: an update's large temporaries (AVGM's z* search: five
-    tensors of 12-25 MB on the grid preset) then reuse warm pages instead of faulting in fresh ones,
-    which cost about a fifth of an AVGM update there. Tensors up to 32 MB come from the heap and the
-    heap is never trimmed, so the process keeps its peak memory. Returns False where the C library
-    has no ``mallopt`` (not glibc); nothing changes there."""
+    instead of handing it back to the system: an update's large temporaries (AVGM's z* search: tensors
+    of 12-25 MB on the 3-agent grid preset, 60-125 MB with 8 agents) then reuse warm pages instead of
+    faulting in fresh ones, which cost about a fifth of an AVGM update. Every tensor comes from the heap
+    (no ``mmap`` of its own: glibc maps anything above its threshold afresh and unmaps it on free, so a
+    size limit would leave the larger teams' tensors faulting), and the heap is trimmed only above 2 GiB
+    free, so the process keeps its peak memory. Returns False where the C library has no ``mallopt``
+    (not glibc); nothing changes there."""
     import ctypes
 
     try:
         mallopt = ctypes.CDLL(None).mallopt
     except (OSError, AttributeError):
         return False
-    m_trim_threshold, m_mmap_threshold = -1, -3  # glibc's malloc.h
-    return bool(mallopt(m_mmap_threshold, 32 * 2**20)) and bool(mallopt(m_trim_threshold, 2**31 - 1))
+    m_trim_threshold, m_mmap_max = -1, -4  # glibc's malloc.h
+    return bool(mallopt(m_mmap_max, 0)) and bool(mallopt(m_trim_threshold, 2**31 - 1))
 
 
 class LearnerConfig(Protocol):
