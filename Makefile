@@ -56,7 +56,7 @@ GRID_330K := --where folder=runs,runs_330k_gamma09_upc24,grid_lift --where env_s
 # issue 28's analyses: the credit ablations (their sweeps beside the greedy runs of the same schedule: grid
 # lift P = 0.3 in results/grid's runs_330k_gamma09_upc24, co-lift ring (4, 3) in the landscape's AVGM
 # sweeps; grid lift P = 0 has its own greedy runs) and the interpretability runs (train.snapshots=10)
-ANALYSIS_SWEEPS := grid_credit_p03 grid_credit_p0 colift4_credit interpret scale_lift
+ANALYSIS_SWEEPS := grid_credit_p03 grid_credit_p0 colift4_credit interpret scale_lift grid_zdim_p03
 CREDIT_GRID_P0 := results/analysis/grid_credit_p0/runs.csv --where algo=avgm
 CREDIT_GRID := results/analysis/grid_credit_p03/runs.csv results/analysis/interpret/runs.csv results/grid/runs.csv
 CREDIT_GRID_RUNS := --where algo=avgm --where env.task=grid_lift --where env_steps=330000 --where env.penalty=0.3 \
@@ -64,6 +64,10 @@ CREDIT_GRID_RUNS := --where algo=avgm --where env.task=grid_lift --where env_ste
 INTERPRET := results/analysis/interpret/grid_lift_p03.csv,results/analysis/interpret/grid_lift_p03_s1.csv,results/analysis/interpret/grid_lift_p03_s2.csv \
 	results/analysis/interpret/colift_3arms.csv,results/analysis/interpret/colift_3arms_s1.csv,results/analysis/interpret/colift_3arms_s2.csv \
 	--titles "grid lift, P = 0.3, AVGM (330k)" "co-lift ring (3, 2), P = 0.3, AVGM (16k)"
+# the z dimension on grid lift P = 0.3 beside the greedy runs at the default 32 (the paper's): at the ablations'
+# code (the interpretability runs) and at c88a01a (the grid study)
+ZDIM_GRID := results/analysis/grid_zdim_p03/runs.csv results/analysis/interpret/runs.csv results/grid/runs.csv \
+	$(CREDIT_GRID_RUNS)
 CREDIT_COLIFT := results/analysis/colift4_credit/runs.csv results/landscape/ring4_p03_avgm_v3/runs.csv results/landscape/ring4_p03_avgm/runs.csv
 # scale: grid lift P = 0.3 at the 330k schedule with 8 and 12 agents beside the 3-agent runs of AVGM, QMIX (the
 # grid study, at older code: c88a01a), AVGM at today's code (the interpretability runs) and QTRAN (the comparison
@@ -97,6 +101,8 @@ results-tables: $(VENV)/.installed
 	$(BIN)/python tools/interpret_avgm.py --draw $(INTERPRET) --table results/analysis/interpret/over_training.md > /dev/null
 	$(BIN)/avgm-arms compare $(SCALE_LIFT) --by env.n_agents,algo,folder $(MAP_METRICS) --table results/analysis/scale_lift.md > /dev/null
 	$(BIN)/avgm-arms compare $(SCALE_LIFT) --by env.n_agents,algo,folder $(MAP_METRICS) --last 10 --table results/analysis/scale_lift_last10.md > /dev/null
+	$(BIN)/avgm-arms compare $(ZDIM_GRID) --by avgm.z_dim,folder $(MAP_METRICS) --table results/analysis/zdim_grid.md > /dev/null
+	$(BIN)/avgm-arms compare $(ZDIM_GRID) --by avgm.z_dim,folder $(MAP_METRICS) --last 10 --table results/analysis/zdim_grid_last10.md > /dev/null
 
 # Every results figure of the docs, each one command over the tidy tables in git (tests/test_figures.py
 # runs these lines).
@@ -128,3 +134,4 @@ figures: $(VENV)/.installed
 	$(C) $(CREDIT_GRID_P0) --finished --by avgm.credit --metric eval_return_per_agent,eval_success_rate,eval_lone_lift_rate --title "Grid lift P = 0, AVGM's credit (greedy: the paper's), 330k (grid_lift_fast_p0)" --png docs/figures/credit_ablation_grid_p0.png
 	$(C) $(CREDIT_COLIFT) --where algo=avgm --finished --by avgm.credit --metric eval_success_rate,eval_return_per_agent --title "Co-lift ring (4, 3), P = 0.3, AVGM's credit (blank: greedy, the paper's), 48k" --png docs/figures/credit_ablation_colift4.png
 	$(C) $(SCALE_LIFT) --finished --by env.n_agents,folder --rows algo --metric eval_return_per_agent,eval_success_rate --title "Grid lift P = 0.3, 330k, 3 agents (blank: 3) and 8" --png docs/figures/scale_grid_lift.png
+	$(C) $(ZDIM_GRID) --finished --by avgm.z_dim,folder --metric eval_return_per_agent,eval_success_rate,eval_lone_lift_rate --title "Grid lift P = 0.3, AVGM's z dimension (blank: 32, the paper's), 330k" --png docs/figures/zdim_grid_p03.png
