@@ -374,19 +374,24 @@ def test_epsilon_greedy_takes_the_argmax_and_explores_with_probability_epsilon()
     assert abs((learner.epsilon_greedy(q, 0.25, gen) == 2).float().mean().item() - (1 - 0.25 * 3 / 4)) < 0.05
 
 
-def test_large_tensors_come_from_the_heap_that_keeps_freed_memory():
-    """Training keeps freed memory in the allocator (``keep_freed_memory``): even a tensor as large as
-    AVGM's 8- and 12-agent search temporaries (128 MB) comes from the heap, whose freed pages the next
-    update reuses, not from a mapping of its own that glibc would unmap on free (and the next update
-    fault in afresh: a fifth of an 8-agent update, a third of a 12-agent one)."""
-    from pathlib import Path
+def test_large_tensors_are_not_mapped_on_their_own():
+    """Training keeps freed memory in the allocator (``keep_freed_memory``): a tensor as large as AVGM's 8-
+    and 12-agent search temporaries (128 MB) comes from the allocator's arena, whose freed pages the next
+    update reuses, not from a mapping of its own (glibc's default above its threshold), which free unmaps and
+    the next update faults in afresh (a fifth of an 8-agent update, a third of a 12-agent one)."""
+    import ctypes
 
     from avgm_arms.learners.base import keep_freed_memory
 
-    maps = Path("/proc/self/maps")
-    if not keep_freed_memory() or not maps.exists():
-        pytest.skip("the C library has no mallopt (not glibc), or no /proc")
+    if not keep_freed_memory() or not hasattr(ctypes.CDLL(None), "mallinfo2"):
+        pytest.skip("the C library has no mallopt or mallinfo2 (not glibc >= 2.33)")
+
+    class MallInfo2(ctypes.Structure):  # glibc's struct mallinfo2, all size_t
+        _fields_ = [(name, ctypes.c_size_t) for name in ("arena", "ordblks", "smblks", "hblks", "hblkhd",
+                                                            "usmblks", "fsmblks", "uordblks", "fordblks", "keepcost")]
+
+    mallinfo2 = ctypes.CDLL(None).mallinfo2
+    mallinfo2.restype = MallInfo2
+    mapped = mallinfo2().hblkhd  # bytes in chunks mapped on their own
     big = torch.empty(2**25)
-    heap = [line.split()[0] for line in maps.read_text().splitlines() if line.endswith("[heap]")]
-    start, end = (int(v, 16) for v in heap[0].split("-"))
-    assert start <= big.data_ptr() < end
+    assert mallinfo2().hblkhd - mapped < big.numel() * big.element_size()
