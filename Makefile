@@ -56,7 +56,7 @@ GRID_330K := --where folder=runs,runs_330k_gamma09_upc24,grid_lift --where env_s
 # issue 28's analyses: the credit ablations (their sweeps beside the greedy runs of the same schedule: grid
 # lift P = 0.3 in results/grid's runs_330k_gamma09_upc24, co-lift ring (4, 3) in the landscape's AVGM
 # sweeps; grid lift P = 0 has its own greedy runs) and the interpretability runs (train.snapshots=10)
-ANALYSIS_SWEEPS := grid_credit_p03 grid_credit_p0 colift4_credit interpret scale_lift grid_zdim_p03
+ANALYSIS_SWEEPS := grid_credit_p03 grid_credit_p0 colift4_credit interpret scale_lift scale_pursuit grid_zdim_p03
 CREDIT_GRID_P0 := results/analysis/grid_credit_p0/runs.csv --where algo=avgm
 CREDIT_GRID := results/analysis/grid_credit_p03/runs.csv results/analysis/interpret/runs.csv results/grid/runs.csv
 CREDIT_GRID_RUNS := --where algo=avgm --where env.task=grid_lift --where env_steps=330000 --where env.penalty=0.3 \
@@ -76,6 +76,9 @@ SCALE_LIFT := results/analysis/scale_lift/runs.csv results/grid/runs.csv results
 	results/paper_baselines/runs.csv \
 	--where algo=avgm,qmix,qtran --where env.task=grid_lift --where env_steps=330000 --where env.penalty=0.3 \
 	--where folder=runs/n8,runs/n12,runs_330k_gamma09_upc24,grid_lift_p03,grid_lift
+# and pursuit P = 0.3 with 8 and 12 agents beside the landscape's 4-agent runs of AVGM, QMIX and OW-QMIX
+SCALE_PURSUIT := results/analysis/scale_pursuit/runs.csv results/landscape/grid_pursuit/runs.csv \
+	--where algo=avgm,qmix,ow_qmix --where env.task=grid_pursuit --where env_steps=330000 --where env.penalty=0.3
 # The tidy table of each study (results/STUDY/runs.csv, in git), from its raw run folders, which are not
 # in git: a study without any on this disk keeps its table, and a rebuilt table keeps the runs whose
 # folders are gone (compare.write_tidy).
@@ -101,6 +104,8 @@ results-tables: $(VENV)/.installed
 	$(BIN)/python tools/interpret_avgm.py --draw $(INTERPRET) --table results/analysis/interpret/over_training.md > /dev/null
 	$(BIN)/avgm-arms compare $(SCALE_LIFT) --by env.n_agents,algo,folder $(MAP_METRICS) --table results/analysis/scale_lift.md > /dev/null
 	$(BIN)/avgm-arms compare $(SCALE_LIFT) --by env.n_agents,algo,folder $(MAP_METRICS) --last 10 --table results/analysis/scale_lift_last10.md > /dev/null
+	$(BIN)/avgm-arms compare $(SCALE_PURSUIT) --by env.n_agents,algo $(MAP_METRICS) --table results/analysis/scale_pursuit.md > /dev/null
+	$(BIN)/avgm-arms compare $(SCALE_PURSUIT) --by env.n_agents,algo $(MAP_METRICS) --last 10 --table results/analysis/scale_pursuit_last10.md > /dev/null
 	$(BIN)/avgm-arms compare $(ZDIM_GRID) --by avgm.z_dim,folder $(MAP_METRICS) --table results/analysis/zdim_grid.md > /dev/null
 	$(BIN)/avgm-arms compare $(ZDIM_GRID) --by avgm.z_dim,folder $(MAP_METRICS) --last 10 --table results/analysis/zdim_grid_last10.md > /dev/null
 
@@ -134,4 +139,5 @@ figures: $(VENV)/.installed
 	$(C) $(CREDIT_GRID_P0) --finished --by avgm.credit --metric eval_return_per_agent,eval_success_rate,eval_lone_lift_rate --title "Grid lift P = 0, AVGM's credit (greedy: the paper's), 330k (grid_lift_fast_p0)" --png docs/figures/credit_ablation_grid_p0.png
 	$(C) $(CREDIT_COLIFT) --where algo=avgm --finished --by avgm.credit --metric eval_success_rate,eval_return_per_agent --title "Co-lift ring (4, 3), P = 0.3, AVGM's credit (blank: greedy, the paper's), 48k" --png docs/figures/credit_ablation_colift4.png
 	$(C) $(SCALE_LIFT) --finished --by env.n_agents,folder --rows algo --metric eval_return_per_agent,eval_success_rate --title "Grid lift P = 0.3, 330k, 3 agents (blank: 3), 8 and 12" --png docs/figures/scale_grid_lift.png
+	$(C) $(SCALE_PURSUIT) --finished --by env.n_agents --rows algo --metric eval_return_per_agent,eval_success_rate --title "Pursuit P = 0.3, 330k, 4, 8 and 12 agents" --png docs/figures/scale_grid_pursuit.png
 	$(C) $(ZDIM_GRID) --finished --by avgm.z_dim,folder --metric eval_return_per_agent,eval_success_rate,eval_lone_lift_rate --title "Grid lift P = 0.3, AVGM's z dimension (blank: 32, the paper's), 330k" --png docs/figures/zdim_grid_p03.png
